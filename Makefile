@@ -1,0 +1,32 @@
+# Two commands that work on a fresh machine: `make demo` and `make test`.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup test demo bench experiment clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	@command -v spin >/dev/null 2>&1 || { echo "installing the SPIN model checker (Debian package spin)"; \
+	  (apt-get update -qq && apt-get install -y -qq spin) >/dev/null || echo "warning: could not install spin"; }
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+demo: $(STAMP)
+	$(BIN)/python -m sitl.demo
+
+bench: $(STAMP)
+	$(BIN)/python bench/run_all.py
+
+experiment: $(STAMP)
+	$(BIN)/sitl experiment paper-5.3 --runs 150
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache out
