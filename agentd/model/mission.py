@@ -11,7 +11,8 @@ Units, fixed once here so nothing else has to guess:
 - ``t_obs``, ``t_w``: seconds, each an integer multiple of ``step_s``;
 - ``p_e``: probability density of the event per second; ``CostModel.c``: cost
   per event (constant) or per event per second of detection delay (linear);
-- fuel: ``capacity`` and ``f_min`` in fuel units, ``burn_per_m`` per metre flown.
+- fuel: ``capacity`` and ``f_min`` in fuel units, ``burn_per_m`` per metre flown;
+- ``nfz_margin_m``: metres of clearance kept from every no-fly zone.
 """
 
 from __future__ import annotations
@@ -180,6 +181,7 @@ class Mission:
     dsa: DsaConfig
     fuel: FuelConfig
     goal: GoalConfig
+    nfz_margin_m: float = 0.0  # metres every path keeps from every no-fly zone
 
     def target(self, target_id: str) -> Target:
         for t in self.targets:
