@@ -1,0 +1,131 @@
+"""Expected cost of ignorance (eq. 2) and target utility (eq. 9), in whole steps.
+
+Theory of operation. Time is discrete: step ``s`` covers ``[s, s+1)``. A target
+whose last completed observation is at step ``L`` accrues, by step ``t``,
+
+    ECI(L, t) = sum_{s=L}^{t-1} P(s) * C(t - s)            (eq. 2, discretized)
+
+where ``P(s)`` is the event probability in step ``s`` (``p_e × step_s``) and
+``C(d)`` the cost of an event detected ``d`` steps late (constant ``c`` or
+linear ``c × d × step_s``). The utility of the target at ``t`` is
+``beta ** ECI(L, t)`` (eq. 9, "since the last observation" reading; see
+docs/MODEL.md). When ``P`` is constant in time, ``ECI(L, t)`` depends only on
+the gap ``n = t - L``; ``GapTable`` then caches ``beta ** ECI(n)`` and its
+prefix sums so the planner's marginal gains are O(1) lookups.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from agentd.model.mission import Mission, Target
+
+
+@dataclass(frozen=True, kw_only=True)
+class EventModel:
+    """One target's event model in step units."""
+
+    starts: tuple[int, ...]  # step at which each P piece begins (first is 0)
+    p: tuple[float, ...]  # probability per step of each piece
+    linear: bool
+    c: float  # constant: cost per event; linear: cost per event per step of delay
+
+    @classmethod
+    def from_target(cls, target: Target, step_s: float) -> "EventModel":
+        starts = tuple(int(math.floor(s / step_s)) for s in target.p_e.starts)
+        p = tuple(v * step_s for v in target.p_e.values)
+        linear = target.cost.kind == "linear"
+        c = target.cost.c * (step_s if linear else 1.0)
+        return cls(starts=starts, p=p, linear=linear, c=c)
+
+    @property
+    def stationary(self) -> bool:
+        return len(self.p) == 1
+
+    def p_at(self, s: int) -> float:
+        value = self.p[0]
+        for start, v in zip(self.starts, self.p):
+            if s >= start:
+                value = v
+            else:
+                break
+        return value
+
+    def cost(self, d: int) -> float:
+        return self.c * d if self.linear else self.c
+
+    def gap_eci(self, last: int, t: int) -> float:
+        """ECI accrued from the observation completed at ``last`` up to step ``t``."""
+        n = t - last
+        if n <= 0:
+            return 0.0
+        if self.stationary:
+            p = self.p[0]
+            return p * self.c * (n * (n + 1) / 2.0 if self.linear else n)
+        return sum(self.p_at(s) * self.cost(t - s) for s in range(last, t))
+
+
+@dataclass
+class GapTable:
+    """Cached ``beta ** ECI(gap)`` and prefix sums for a stationary event model."""
+
+    model: EventModel
+    beta: float
+    _f: list[float] = field(default_factory=list)
+    _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} f[j]
+
+    def _grow(self, n: int) -> None:
+        ln_beta = math.log(self.beta)
+        j = len(self._f)
+        total = self._prefix[-1] if self._prefix else 0.0
+        while j <= n:
+            v = math.exp(ln_beta * self.model.gap_eci(0, j))
+            self._f.append(v)
+            total += v
+            self._prefix.append(total)
+            j += 1
+
+    def prefix(self, n: int) -> float:
+        """sum_{j=0}^{n} beta ** ECI(j); 0 for n < 0."""
+        if n < 0:
+            return 0.0
+        if n >= len(self._prefix):
+            self._grow(max(n, 2 * len(self._prefix)))
+        return self._prefix[n]
+
+
+class UtilityModel:
+    """Marginal window utility of observing a target (eq. 9, 11, 12) for every target."""
+
+    def __init__(self, models: tuple[EventModel, ...], beta: float) -> None:
+        if not 0.0 < beta <= 1.0:
+            raise ValueError(f"beta must be in (0, 1], got {beta}")
+        self.models = models
+        self.beta = beta
+        self._tables = tuple(GapTable(model=m, beta=beta) if m.stationary else None for m in models)
+
+    def utility(self, k: int, last: int, t: int) -> float:
+        """Eq. 9: ``beta ** ECI_k(last, t)``."""
+        return self.beta ** self.models[k].gap_eci(last, t)
+
+    def gain(self, k: int, last: int, obs: int, window_end: int) -> float:
+        """Eq. 11 summed over the window (eq. 12's term for target k).
+
+        The utility target ``k`` gains over steps ``obs..window_end`` when an
+        observation completes at ``obs`` instead of leaving it unobserved since
+        ``last``. Zero when ``obs`` falls outside the window.
+        """
+        if obs > window_end:
+            return 0.0
+        table = self._tables[k]
+        if table is not None:
+            with_obs = table.prefix(window_end - obs)
+            without = table.prefix(window_end - last) - table.prefix(obs - last - 1)
+            return with_obs - without
+        return sum(self.utility(k, obs, t) - self.utility(k, last, t) for t in range(obs, window_end + 1))
+
+
+def event_models(mission: Mission) -> tuple[EventModel, ...]:
+    """The step-unit event model of every target, in mission order."""
+    return tuple(EventModel.from_target(t, mission.step_s) for t in mission.targets)

@@ -1,0 +1,99 @@
+"""The planning problem in the planning core's units: integer steps and target indices.
+
+``Problem`` is built once per mission revision (and again when a no-fly zone or
+threat is added) from a ``Mission`` and a geometry. It precomputes what every
+planning call needs: leg times between targets in whole steps, leg lengths,
+threat exposure per leg, and the distance from each target to each home.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+from agentd.model.eci import UtilityModel, event_models
+from agentd.model.mission import Mission, Point
+
+
+class GeometryLike(Protocol):
+    """What the planning core needs from ``agentd.model.geometry.Geometry``."""
+
+    def distance(self, a: Point, b: Point) -> float: ...
+
+    def path(self, a: Point, b: Point) -> tuple[Point, ...]: ...
+
+    def exposure(self, path: Sequence[Point]) -> float: ...
+
+
+class FreeSpace:
+    """Geometry of an empty plane: straight legs, no threats (unit tests, the paper scenario)."""
+
+    def distance(self, a: Point, b: Point) -> float:
+        return math.hypot(b[0] - a[0], b[1] - a[1])
+
+    def path(self, a: Point, b: Point) -> tuple[Point, ...]:
+        return (a, b)
+
+    def exposure(self, path: Sequence[Point]) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FuelModel:
+    capacity: float
+    burn_per_m: float
+    f_min: float
+
+    @property
+    def enabled(self) -> bool:
+        return self.burn_per_m > 0
+
+
+class Problem:
+    """Everything static the planners need, indexed by target number."""
+
+    def __init__(self, mission: Mission, geometry: GeometryLike) -> None:
+        self.mission = mission
+        self.geometry = geometry
+        self.ids: tuple[str, ...] = tuple(t.id for t in mission.targets)
+        self.index: dict[str, int] = {tid: k for k, tid in enumerate(self.ids)}
+        self.positions: tuple[Point, ...] = tuple(t.position for t in mission.targets)
+        self.n = len(self.ids)
+        self.v_step = mission.v0 * mission.step_s
+        self.t_obs = mission.steps(mission.t_obs)
+        self.t_w = mission.steps(mission.t_w)
+        self.epoch_steps = max(1, mission.steps(mission.epoch_s))
+        self.utility = UtilityModel(event_models(mission), mission.beta)
+        self.fuel = FuelModel(capacity=mission.fuel.capacity, burn_per_m=mission.fuel.burn_per_m, f_min=mission.fuel.f_min)
+        self.homes: dict[int, Point] = {v.id: v.home for v in mission.vehicles}
+        n = self.n
+        self.leg_m = [[0.0] * n for _ in range(n)]
+        self.leg_steps = [[0] * n for _ in range(n)]
+        self.leg_exposure = [[0.0] * n for _ in range(n)]
+        for a in range(n):
+            for b in range(a + 1, n):
+                d = geometry.distance(self.positions[a], self.positions[b])
+                x = geometry.exposure(geometry.path(self.positions[a], self.positions[b])) if mission.threats else 0.0
+                s = self.steps_for(d)
+                self.leg_m[a][b] = self.leg_m[b][a] = d
+                self.leg_steps[a][b] = self.leg_steps[b][a] = s
+                self.leg_exposure[a][b] = self.leg_exposure[b][a] = x
+        self.home_m: dict[int, list[float]] = {
+            vid: [geometry.distance(p, home) for p in self.positions] for vid, home in self.homes.items()
+        }
+
+    def steps_for(self, metres: float) -> int:
+        """Whole steps to fly ``metres`` at cruise speed (a partial step counts as one)."""
+        return int(math.ceil(metres / self.v_step - 1e-9))
+
+    def legs_from(self, point: Point) -> tuple[list[float], list[int], list[float]]:
+        """Lengths, step counts and threat exposure from an arbitrary point to every target."""
+        g = self.geometry
+        metres = [g.distance(point, p) for p in self.positions]
+        steps = [self.steps_for(d) for d in metres]
+        if self.mission.threats:
+            exposure = [g.exposure(g.path(point, p)) for p in self.positions]
+        else:
+            exposure = [0.0] * self.n
+        return metres, steps, exposure

@@ -1,0 +1,221 @@
+"""The in-process batch fleet simulator: the planning core on a discrete clock.
+
+Theory of operation. Step ``t`` covers ``[t, t+1)``. At the start of a step
+that is a decision epoch the strategy (DSA negotiation, the centralized
+planner, or a baseline) gets every vehicle's situation and returns each one's
+itinerary; then every vehicle flies ``v0 × step_s`` metres along the
+obstacle-avoiding path to its committed target (``sitl.kinematics``, the model
+the MAVLink SITL flies too), or observes it. An observation takes ``t_obs``
+steps; it completes at the end of its last step and is logged as
+``(t + 1, vehicle, target)``. By default a step is a decision epoch when some
+vehicle has no committed target (``epoch="event"``): that is when the
+commitment filter lets a negotiation change what any vehicle does.
+``epoch="periodic"`` negotiates every ``epoch_s`` instead. Everything random
+comes from the seed, so a seed reproduces a run exactly.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol, Sequence
+
+import numpy as np
+
+from agentd.model.mission import Point
+from agentd.model.problem import Problem
+from agentd.negotiation.dsa import Done, Negotiator, Plan, Proposal, Send
+from agentd.planning.central import plan_fleet
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.planning.micro import best_plan
+from sitl.kinematics import advance
+
+
+class Strategy(Protocol):
+    """Decides every vehicle's itinerary at a decision epoch."""
+
+    name: str
+
+    def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
+               last_obs: Sequence[int]) -> dict[int, Itinerary]: ...
+
+
+@dataclass
+class NegotiationStats:
+    epochs: int = 0
+    replans: int = 0
+    collisions: int = 0
+    incomplete: int = 0
+    planner_calls: int = 0
+
+
+class DsaStrategy:
+    """Every vehicle runs its own ``Negotiator``; rounds are exchanged synchronously, optionally lossy."""
+
+    name = "decentralized"
+
+    def __init__(self, problem: Problem, seed: int, *, drop_rate: float = 0.0, max_expansions: int = 48) -> None:
+        self.problem = problem
+        self.vehicles = sorted(problem.homes)
+        self.negotiators = {
+            vid: Negotiator(problem, vid, rng=random.Random(f"{seed}/dsa/{vid}"), max_expansions=max_expansions)
+            for vid in self.vehicles
+        }
+        self.drop_rate = drop_rate
+        self.net_rng = random.Random(f"{seed}/net")
+        self.stats = NegotiationStats()
+        self._epoch = 0
+
+    def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
+               last_obs: Sequence[int]) -> dict[int, Itinerary]:
+        self.stats.epochs += 1
+        epoch = self._epoch
+        self._epoch += 1
+        memo: dict[tuple[int, frozenset[int]], Itinerary] = {}
+        actions = {vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
+                                                    previous=previous.get(vid), last_obs=last_obs)
+                   for vid in self.vehicles}
+        outcome: dict[int, Itinerary] = {}
+        alive = frozenset(self.vehicles)
+        while len(outcome) < len(self.vehicles):
+            sent: dict[int, Proposal] = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
+            for vid in list(actions):
+                if vid in outcome:
+                    continue
+                inbox = {src: p for src, p in sent.items()
+                         if src != vid and (self.drop_rate == 0.0 or self.net_rng.random() >= self.drop_rate)}
+                action = self.negotiators[vid].on_proposals(inbox, alive=alive)
+                while isinstance(action, Plan):
+                    key = (vid, action.request.candidates)
+                    planned = memo.get(key)
+                    if planned is None:
+                        planned = best_plan(self.problem, action.request)
+                        memo[key] = planned
+                        self.stats.planner_calls += 1
+                    action = self.negotiators[vid].on_plan(planned)
+                if isinstance(action, Done):
+                    outcome[vid] = action.outcome.itinerary
+                    self.stats.replans += action.outcome.replans
+                    self.stats.collisions += action.outcome.collisions
+                    self.stats.incomplete += int(not action.outcome.complete)
+                actions[vid] = action
+        return outcome
+
+
+class CentralStrategy:
+    name = "centralized"
+
+    def __init__(self, problem: Problem, *, passes: int = 2, max_expansions: int = 48) -> None:
+        self.problem = problem
+        self.passes = passes
+        self.max_expansions = max_expansions
+        self.stats = NegotiationStats()
+
+    def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
+               last_obs: Sequence[int]) -> dict[int, Itinerary]:
+        self.stats.epochs += 1
+        self.stats.planner_calls += self.passes * len(situations)
+        return plan_fleet(self.problem, now, situations, previous, last_obs, passes=self.passes,
+                          max_expansions=self.max_expansions)
+
+
+@dataclass
+class _Vehicle:
+    vid: int
+    position: Point
+    fuel: float
+    itinerary: Itinerary
+    at_target: int | None = None
+    path: list[Point] = field(default_factory=list)  # remaining waypoints to the committed target
+    observing_until: int | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimResult:
+    strategy: str
+    horizon: int
+    log: tuple[tuple[int, int, int], ...]  # (t_done, vehicle, target)
+    trajectories: np.ndarray  # (horizon + 1, n_vehicles, 2) positions at the start of each step
+    vehicles: tuple[int, ...]
+    stats: NegotiationStats
+
+    def observations(self) -> list[tuple[int, int]]:
+        return [(t, k) for t, _, k in self.log]
+
+
+def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str = "event") -> SimResult:
+    """Fly the whole fleet for ``horizon`` steps under ``strategy``."""
+    if epoch not in ("event", "periodic"):
+        raise ValueError(f"epoch must be 'event' or 'periodic', got {epoch!r}")
+    vids = sorted(problem.homes)
+    fleet = {vid: _Vehicle(vid=vid, position=problem.homes[vid], fuel=problem.fuel.capacity,
+                           itinerary=Itinerary(vehicle=vid)) for vid in vids}
+    last_obs = [0] * problem.n
+    log: list[tuple[int, int, int]] = []
+    traj = np.zeros((horizon + 1, len(vids), 2))
+    step_m = problem.v_step
+    for t in range(horizon):
+        for i, vid in enumerate(vids):
+            traj[t, i] = fleet[vid].position
+        free = any(not v.itinerary.committed for v in fleet.values())
+        if (epoch == "event" and free) or (epoch == "periodic" and t % problem.epoch_steps == 0):
+            situations = {vid: _situation(v) for vid, v in fleet.items()}
+            previous = {vid: v.itinerary for vid, v in fleet.items()}
+            decided = strategy.decide(t, situations, previous, tuple(last_obs))
+            for vid, it in decided.items():
+                _adopt(problem, fleet[vid], it)
+        for v in fleet.values():
+            head = v.itinerary.committed_target
+            if head is None:
+                continue
+            if v.observing_until is None:
+                if not v.path:  # already there when the step starts: the observation starts now
+                    v.observing_until = t + problem.t_obs
+                else:
+                    moved = _follow(v, step_m)
+                    v.fuel = max(0.0, v.fuel - moved * problem.fuel.burn_per_m)
+                    if not v.path:
+                        v.observing_until = t + 1 + problem.t_obs
+                v.at_target = head if not v.path else None
+            if v.observing_until is not None and v.observing_until <= t + 1:
+                done = v.observing_until
+                log.append((done, v.vid, head))
+                last_obs[head] = done
+                v.observing_until = None
+                rest = v.itinerary.visits[1:]
+                v.itinerary = Itinerary(vehicle=v.vid, visits=rest, committed=False)
+    for i, vid in enumerate(vids):
+        traj[horizon, i] = fleet[vid].position
+    stats = getattr(strategy, "stats", NegotiationStats())
+    return SimResult(strategy=strategy.name, horizon=horizon, log=tuple(log), trajectories=traj,
+                     vehicles=tuple(vids), stats=stats)
+
+
+def _situation(v: _Vehicle) -> VehicleSituation:
+    committed: Visit | None = v.itinerary.head if v.itinerary.committed else None
+    return VehicleSituation(vehicle=v.vid, position=v.position, fuel=v.fuel, committed=committed,
+                            at_target=v.at_target)
+
+
+def _adopt(problem: Problem, v: _Vehicle, it: Itinerary) -> None:
+    old_head = v.itinerary.committed_target
+    v.itinerary = it
+    new_head = it.committed_target
+    if new_head is not None and new_head != old_head:
+        v.path = list(problem.geometry.path(v.position, problem.positions[new_head])[1:])
+        v.observing_until = None
+        if not v.path or v.position == problem.positions[new_head]:
+            v.path = []
+
+
+def _follow(v: _Vehicle, budget: float) -> float:
+    """Fly up to ``budget`` metres along the remaining path; corners do not waste the step."""
+    moved = 0.0
+    while v.path and budget - moved > 1e-12:
+        v.position, d, reached = advance(v.position, v.path[0], budget - moved)
+        moved += d
+        if reached:
+            v.path.pop(0)
+        else:
+            break
+    return moved
