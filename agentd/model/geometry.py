@@ -38,7 +38,7 @@ from agentd.model.mission import Mission, NoFlyZone, Point, Polygon, Threat
 
 EPSILON = 1e-6  # metres of tolerance around free space (float noise, not a safety margin)
 MITRE_LIMIT = 2.0  # grown squares keep square corners; sharp spikes are bevelled
-_CACHE_LIMIT = 200_000  # memoised legs before the cache is dropped (moving vehicles make new keys)
+_CACHE_LIMIT = 50_000  # memoised legs before the cache is dropped (moving vehicles keep making new keys)
 
 
 def _pt(p: Sequence[float]) -> Point:

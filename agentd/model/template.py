@@ -339,7 +339,10 @@ def _why_not_free(m: Mission, p: Point) -> str:
     return f"{list(p)} is {gap:.3g} m from no-fly zone {nearest.id!r}, inside its {m.nfz_margin_m:g} m safety margin"
 
 
-class _Loader(yaml.SafeLoader):
+_SafeLoader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml is ~10x faster
+
+
+class _Loader(_SafeLoader):  # type: ignore[valid-type,misc]
     """SafeLoader that reads 1e-4 as a number (YAML 1.2) and rejects duplicate keys."""
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
