@@ -1,0 +1,227 @@
+"""Signing and checking GCS messages: Ed25519 keys, signatures and the replay guard.
+
+Theory of operation. The GCS holds a private key; every vehicle holds the
+public keys it trusts. A signed envelope carries ``sig`` = Ed25519 over
+:func:`agentd.wire.canonical` ``(type, body)`` and ``key`` = the signer's key id
+(first 8 bytes of SHA-256 of the raw public key, hex). :class:`Verifier` checks,
+in this order: the envelope decodes (``malformed``), it is signed
+(``unsigned``), the key is trusted (``unknown_key``), the signature holds
+(``bad_signature``), and the revision is new for that (key, type): a revision
+equal to the last accepted one with the same body is a ``duplicate`` (a GCS
+re-announcing, a peer re-serving the mission), anything else not above it is a
+``replay``. Each rejection raises :class:`agentd.wire.MessageRejected` with that
+reason, bumps ``verifier.counters[reason]`` and logs one line. The guard (last
+revision and body digest per key and type) is exported and imported as plain
+data so the state store keeps it across restarts.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+
+from agentd.errors import MissionError
+from agentd.wire import Message, MessageRejected, SIGNED_TYPES, canonical, decode_envelope, envelope_bytes, from_body, to_body
+
+log = logging.getLogger(__name__)
+
+REJECTIONS = ("malformed", "unsigned", "unknown_key", "bad_signature", "replay", "duplicate")
+
+
+def key_id(public_key: Ed25519PublicKey) -> str:
+    """The short id of a public key: hex of the first 8 bytes of SHA-256 of its raw form."""
+    raw = public_key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
+    return hashlib.sha256(raw).digest()[:8].hex()
+
+
+@dataclass(frozen=True)
+class SigningKey:
+    """A private Ed25519 key with its key id."""
+
+    private: Ed25519PrivateKey
+    id: str
+
+    @classmethod
+    def from_private(cls, private: Ed25519PrivateKey) -> SigningKey:
+        return cls(private=private, id=key_id(private.public_key()))
+
+    @property
+    def public(self) -> Ed25519PublicKey:
+        return self.private.public_key()
+
+
+def generate_keypair(directory: str | os.PathLike[str], name: str = "gcs", *, overwrite: bool = False) -> tuple[Path, Path]:
+    """Write ``<name>.key`` (PKCS#8 PEM, mode 0600) and ``<name>.pub`` into ``directory``."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    priv_path, pub_path = d / f"{name}.key", d / f"{name}.pub"
+    private = Ed25519PrivateKey.generate()
+    pem = private.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    # Created with 0600 from the start: no window in which the key is world-readable.
+    fd = os.open(priv_path, flags, 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, pem)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    pub_pem = private.public_key().public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo)
+    pub_path.write_bytes(pub_pem)
+    return priv_path, pub_path
+
+
+def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
+    """Load a PEM Ed25519 private key; MissionError names the file when it is not one."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+        private = serialization.load_pem_private_key(data, password=None)
+    except (OSError, ValueError, TypeError) as e:
+        raise MissionError(f"cannot load an Ed25519 private key: {e}", source=str(p)) from None
+    if not isinstance(private, Ed25519PrivateKey):
+        raise MissionError("not an Ed25519 private key", source=str(p))
+    if p.stat().st_mode & 0o077:
+        log.warning("security.key_permissions path=%s mode=%o (should be 0600)", p, p.stat().st_mode & 0o777)
+    return SigningKey.from_private(private)
+
+
+def load_verify_keys(source: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> dict[str, Ed25519PublicKey]:
+    """Trusted public keys by key id, from a directory of ``*.pub`` files or a list of files."""
+    if isinstance(source, (str, os.PathLike)):
+        p = Path(source)
+        paths = sorted(p.glob("*.pub")) if p.is_dir() else [p]
+    else:
+        paths = [Path(x) for x in source]
+    keys: dict[str, Ed25519PublicKey] = {}
+    for path in paths:
+        try:
+            public = serialization.load_pem_public_key(path.read_bytes())
+        except (OSError, ValueError, TypeError) as e:
+            raise MissionError(f"cannot load an Ed25519 public key: {e}", source=str(path)) from None
+        if not isinstance(public, Ed25519PublicKey):
+            raise MissionError("not an Ed25519 public key", source=str(path))
+        keys[key_id(public)] = public
+    if not keys:
+        raise MissionError("no trusted public keys found (expected *.pub files)", source=str(source))
+    return keys
+
+
+def sign(type_: str, body: Mapping[str, Any], key: SigningKey, *, sender: str = "gcs") -> bytes:
+    """A signed envelope for ``type_`` (``mission`` or ``command``); the body is validated first."""
+    if type_ not in SIGNED_TYPES:
+        raise ValueError(f"only {sorted(SIGNED_TYPES)} messages are signed, not {type_!r}")
+    message = from_body(type_, dict(body))  # raises MessageRejected on a bad body: never sign garbage
+    return sign_message(message, key, sender=sender)
+
+
+def sign_message(message: Message, key: SigningKey, *, sender: str = "gcs") -> bytes:
+    """A signed envelope for an already built MissionOffer or Command."""
+    if message.TYPE not in SIGNED_TYPES:
+        raise ValueError(f"{message.TYPE} messages are not signed")
+    body = to_body(message)
+    sig = key.private.sign(canonical(message.TYPE, body))
+    return envelope_bytes(message.TYPE, body, sender, sig=sig, key=key.id)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Verified:
+    """A message whose signature holds and whose revision is new, not yet recorded."""
+
+    message: Message
+    key: str
+    digest: str
+
+
+class Verifier:
+    """Checks signed GCS envelopes against trusted keys and a per-(key, type) replay guard."""
+
+    def __init__(self, trusted_keys: Mapping[str, Ed25519PublicKey] | Iterable[Ed25519PublicKey]) -> None:
+        if isinstance(trusted_keys, Mapping):
+            self._keys = dict(trusted_keys)
+        else:
+            self._keys = {key_id(k): k for k in trusted_keys}
+        self._last: dict[tuple[str, str], tuple[int, str]] = {}
+        self.counters: dict[str, int] = {"accepted": 0, **{r: 0 for r in REJECTIONS}}
+
+    def _reject(self, reason: str, detail: str) -> MessageRejected:
+        self.counters[reason] += 1
+        level = logging.INFO if reason == "duplicate" else logging.WARNING
+        log.log(level, "security.rejected reason=%s %s", reason, detail, extra={"event": "security.rejected", "reason": reason})
+        return MessageRejected(reason, detail)
+
+    def check(self, payload: bytes) -> Verified:
+        """Check a signed envelope without recording it; MessageRejected on any failure."""
+        try:
+            env = decode_envelope(payload)
+        except MessageRejected as e:
+            raise self._reject("malformed", str(e)) from None
+        msg = env.message
+        if msg.TYPE not in SIGNED_TYPES:
+            raise self._reject("unsigned", f"{msg.TYPE} is not a signed message type")
+        if env.sig is None or env.key is None or env.signed_bytes is None:
+            raise self._reject("unsigned", f"{msg.TYPE} revision {msg.revision} carries no signature")
+        public = self._keys.get(env.key)
+        if public is None:
+            raise self._reject("unknown_key", f"{msg.TYPE} revision {msg.revision} signed by untrusted key {env.key}")
+        try:
+            public.verify(env.sig, env.signed_bytes)
+        except InvalidSignature:
+            raise self._reject("bad_signature", f"{msg.TYPE} revision {msg.revision} key {env.key}: signature does not match") from None
+        digest = hashlib.sha256(env.signed_bytes).hexdigest()
+        last = self._last.get((env.key, msg.TYPE))
+        if last is not None and msg.revision <= last[0]:
+            if msg.revision == last[0] and digest == last[1]:
+                raise self._reject("duplicate", f"{msg.TYPE} revision {msg.revision} key {env.key} already accepted")
+            raise self._reject("replay", f"{msg.TYPE} revision {msg.revision} key {env.key} is not above {last[0]}")
+        return Verified(message=msg, key=env.key, digest=digest)
+
+    def accept(self, verified: Verified) -> Message:
+        """Record a checked message in the replay guard (call once it is also acted upon)."""
+        slot = (verified.key, verified.message.TYPE)
+        last = self._last.get(slot)
+        if last is not None and verified.message.revision <= last[0]:
+            raise self._reject("replay", f"{slot[1]} revision {verified.message.revision} key {slot[0]} is not above {last[0]}")
+        self._last[slot] = (verified.message.revision, verified.digest)
+        self.counters["accepted"] += 1
+        return verified.message
+
+    def verify(self, payload: bytes) -> Message:
+        """Check and record in one step: the verified message, or MessageRejected."""
+        return self.accept(self.check(payload))
+
+    def last_revision(self, key: str, type_: str) -> int | None:
+        """The last accepted revision for (key id, type), if any."""
+        last = self._last.get((key, type_))
+        return None if last is None else last[0]
+
+    def export_guard(self) -> dict[str, dict[str, dict[str, Any]]]:
+        """The replay guard as plain data: ``{key_id: {type: {"revision": n, "digest": hex}}}``."""
+        out: dict[str, dict[str, dict[str, Any]]] = {}
+        for (key, type_), (revision, digest) in sorted(self._last.items()):
+            out.setdefault(key, {})[type_] = {"revision": revision, "digest": digest}
+        return out
+
+    def import_guard(self, guard: Mapping[str, Any]) -> None:
+        """Restore an exported guard (kept revisions only ever move up); ValueError on bad data."""
+        for key, per_type in guard.items():
+            if not isinstance(key, str) or not isinstance(per_type, Mapping):
+                raise ValueError(f"replay guard entry {key!r} is not a map of types")
+            for type_, entry in per_type.items():
+                if type_ not in SIGNED_TYPES or not isinstance(entry, Mapping):
+                    raise ValueError(f"replay guard {key}/{type_} is not a signed type entry")
+                revision, digest = entry.get("revision"), entry.get("digest")
+                if type(revision) is not int or revision < 0 or not isinstance(digest, str):
+                    raise ValueError(f"replay guard {key}/{type_} needs an integer revision and a digest")
+                last = self._last.get((key, type_))
+                if last is None or revision > last[0]:
+                    self._last[(key, type_)] = (revision, digest)

@@ -1,0 +1,434 @@
+"""The wire format: self-validating message dataclasses and their msgpack codec.
+
+Theory of operation. Every payload on the fleet network is one msgpack map, the
+*envelope*::
+
+    {"v": 1, "type": "<type>", "from": <sender>, "body": {<fields>}}
+
+Signed GCS messages (``mission``, ``command``) add ``"sig"`` (64 bytes, Ed25519)
+and ``"key"`` (the signer's key id); the signature covers the canonical msgpack
+of ``[type, body]`` (see :func:`canonical`) and is checked by
+:class:`agentd.security.Verifier`, never here. :func:`decode` only accepts
+unsigned types, so a mission can not slip in without its signature check.
+
+Decoding is strict: not msgpack, wrong schema version, unknown type, a missing,
+extra or wrongly typed field, a non-finite number, a sender that disagrees with
+the body, or a payload over :data:`MAX_PAYLOAD` all raise
+:class:`MessageRejected` (a :class:`PeerProtocolError`) whose ``reason`` is a
+short code for counters and whose text says what was wrong. Nothing else ever
+escapes :func:`decode`.
+
+Units: times are mission seconds on the fleet clock (``issued_at``: UNIX
+seconds at the GCS), positions metres east/north of the mission origin,
+altitudes metres, fuel in the mission's fuel units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, Literal, Mapping
+
+import msgpack
+
+from agentd.errors import PeerProtocolError
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD = 256 * 1024  # bytes; larger payloads are rejected before unpacking
+MAX_ID = 128  # characters in a target id, mode, intention or sender name
+MAX_ITINERARY = 512  # visits in one proposal
+MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)
+COMMAND_KINDS = ("threat_add", "nfz_add", "rtl", "hold", "resume", "goal")
+SIGNED_TYPES = frozenset({"mission", "command"})
+
+
+class MessageRejected(PeerProtocolError):
+    """A received message was dropped; ``reason`` is a short code for counters."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")
+
+
+# --- field checks (raise ValueError; the codec turns them into MessageRejected) ---
+
+
+def _int(name: str, v: Any, lo: int = 0) -> int:
+    if type(v) is not int:
+        raise ValueError(f"{name} must be an integer, got {type(v).__name__}")
+    if v < lo:
+        raise ValueError(f"{name} must be >= {lo}, got {v}")
+    return v
+
+
+def _num(name: str, v: Any) -> float:
+    if type(v) not in (int, float):
+        raise ValueError(f"{name} must be a number, got {type(v).__name__}")
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return float(v)
+
+
+def _str(name: str, v: Any) -> str:
+    if type(v) is not str:
+        raise ValueError(f"{name} must be a string, got {type(v).__name__}")
+    if not 0 < len(v) <= MAX_ID:
+        raise ValueError(f"{name} must have 1..{MAX_ID} characters, got {len(v)}")
+    return v
+
+
+def _opt_str(name: str, v: Any) -> str | None:
+    return None if v is None else _str(name, v)
+
+
+def _plain(name: str, v: Any, depth: int = 0) -> Any:
+    """Check a free-form value: maps with string keys, lists, scalars, finite floats."""
+    if depth > MAX_DEPTH:
+        raise ValueError(f"{name} is nested deeper than {MAX_DEPTH}")
+    if v is None or type(v) in (bool, int, str, bytes):
+        return v
+    if type(v) is float:
+        return _num(name, v)
+    if type(v) in (list, tuple):
+        return [_plain(f"{name}[{i}]", x, depth + 1) for i, x in enumerate(v)]
+    if isinstance(v, Mapping):
+        out = {}
+        for k, x in v.items():
+            if type(k) is not str:
+                raise ValueError(f"{name} has a non-string key {k!r}")
+            out[k] = _plain(f"{name}.{k}", x, depth + 1)
+        return out
+    raise ValueError(f"{name} holds a {type(v).__name__}, not plain data")
+
+
+def _map(name: str, v: Any) -> dict[str, Any]:
+    if not isinstance(v, Mapping):
+        raise ValueError(f"{name} must be a map, got {type(v).__name__}")
+    return _plain(name, v)
+
+
+def _sender(v: Any) -> int | str:
+    if type(v) is int:
+        return _int("from", v)
+    return _str("from", v)
+
+
+def _set(obj: object, name: str, value: Any) -> None:
+    object.__setattr__(obj, name, value)
+
+
+# --- messages ---
+
+
+@dataclass(frozen=True, kw_only=True)
+class Visit:
+    """One stop of an itinerary: ``target`` reached at ``eta`` mission seconds."""
+
+    target: str
+    eta: float
+
+    def __post_init__(self) -> None:
+        _str("visit.target", self.target)
+        _set(self, "eta", _num("visit.eta", self.eta))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Proposal:
+    """A DSA proposal of one vehicle for one (epoch, round)."""
+
+    TYPE: ClassVar[str] = "proposal"
+    vehicle: int
+    epoch: int
+    round: int
+    revision: int
+    committed: str | None
+    itinerary: tuple[Visit, ...]
+    utility: float
+    sent_at: float
+
+    def __post_init__(self) -> None:
+        _int("vehicle", self.vehicle)
+        _int("epoch", self.epoch)
+        _int("round", self.round)
+        _int("revision", self.revision)
+        _opt_str("committed", self.committed)
+        if not isinstance(self.itinerary, (tuple, list)):
+            raise ValueError(f"itinerary must be a sequence, got {type(self.itinerary).__name__}")
+        if len(self.itinerary) > MAX_ITINERARY:
+            raise ValueError(f"itinerary has {len(self.itinerary)} visits, at most {MAX_ITINERARY}")
+        for i, visit in enumerate(self.itinerary):
+            if not isinstance(visit, Visit):
+                raise ValueError(f"itinerary[{i}] must be a Visit, got {type(visit).__name__}")
+        _set(self, "itinerary", tuple(self.itinerary))
+        _set(self, "utility", _num("utility", self.utility))
+        _set(self, "sent_at", _num("sent_at", self.sent_at))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Observation:
+    """``vehicle`` completed an observation of ``target`` at mission time ``t``."""
+
+    TYPE: ClassVar[str] = "observation"
+    vehicle: int
+    target: str
+    t: float
+    seq: int
+
+    def __post_init__(self) -> None:
+        _int("vehicle", self.vehicle)
+        _str("target", self.target)
+        _set(self, "t", _num("t", self.t))
+        _int("seq", self.seq)
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleState:
+    """Periodic state of one vehicle (position in metres east/north of the origin)."""
+
+    TYPE: ClassVar[str] = "state"
+    vehicle: int
+    t: float
+    position: tuple[float, float]
+    alt: float
+    fuel: float
+    mode: str
+    intention: str
+    committed: str | None
+    epoch: int
+
+    def __post_init__(self) -> None:
+        _int("vehicle", self.vehicle)
+        _set(self, "t", _num("t", self.t))
+        if not isinstance(self.position, (tuple, list)) or len(self.position) != 2:
+            raise ValueError("position must be a pair (east, north)")
+        _set(self, "position", (_num("position.east", self.position[0]), _num("position.north", self.position[1])))
+        _set(self, "alt", _num("alt", self.alt))
+        _set(self, "fuel", _num("fuel", self.fuel))
+        _str("mode", self.mode)
+        _str("intention", self.intention)
+        _opt_str("committed", self.committed)
+        _int("epoch", self.epoch)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionOffer:
+    """A signed mission template (the dict of ``agentd.model.template.mission_to_dict``)."""
+
+    TYPE: ClassVar[str] = "mission"
+    revision: int
+    mission: dict[str, Any]
+    issued_at: float
+
+    def __post_init__(self) -> None:
+        _int("revision", self.revision)
+        _set(self, "mission", _map("mission", self.mission))
+        _set(self, "issued_at", _num("issued_at", self.issued_at))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Command:
+    """A signed operator command to one vehicle or to ``"all"``."""
+
+    TYPE: ClassVar[str] = "command"
+    revision: int
+    target_vehicle: int | Literal["all"]
+    kind: str
+    args: dict[str, Any]
+    issued_at: float
+
+    def __post_init__(self) -> None:
+        _int("revision", self.revision)
+        if self.target_vehicle != "all" and (type(self.target_vehicle) is not int or self.target_vehicle < 0):
+            raise ValueError(f"target_vehicle must be a vehicle id or 'all', got {self.target_vehicle!r}")
+        if self.kind not in COMMAND_KINDS:
+            raise ValueError(f"kind must be one of {', '.join(COMMAND_KINDS)}, got {self.kind!r}")
+        _set(self, "args", _map("args", self.args))
+        _set(self, "issued_at", _num("issued_at", self.issued_at))
+
+
+@dataclass(frozen=True, kw_only=True)
+class StatusQuery:
+    """A request for a vehicle's status (the body is empty)."""
+
+    TYPE: ClassVar[str] = "status_query"
+
+
+@dataclass(frozen=True, kw_only=True)
+class StatusReply:
+    """A vehicle's answer to a status query; ``status`` is free-form plain data."""
+
+    TYPE: ClassVar[str] = "status_reply"
+    vehicle: int
+    t: float
+    status: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        _int("vehicle", self.vehicle)
+        _set(self, "t", _num("t", self.t))
+        _set(self, "status", _map("status", self.status))
+
+
+Message = Proposal | Observation | VehicleState | MissionOffer | Command | StatusQuery | StatusReply
+MESSAGE_TYPES: dict[str, type] = {
+    cls.TYPE: cls for cls in (Proposal, Observation, VehicleState, MissionOffer, Command, StatusQuery, StatusReply)
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Envelope:
+    """A decoded envelope; ``signed_bytes`` is what the signature must cover."""
+
+    sender: int | str
+    message: Message
+    sig: bytes | None = None
+    key: str | None = None
+    signed_bytes: bytes | None = None
+
+
+# --- codec ---
+
+
+def _to_wire(value: Any) -> Any:
+    if isinstance(value, Visit):
+        return [value.target, value.eta]
+    if isinstance(value, tuple):
+        return [_to_wire(v) for v in value]
+    return value
+
+
+def to_body(msg: Message) -> dict[str, Any]:
+    """The body map of ``msg`` as it goes on the wire."""
+    return {f.name: _to_wire(getattr(msg, f.name)) for f in fields(msg)}
+
+
+def _visits_in(v: Any) -> tuple[Visit, ...]:
+    if type(v) is not list:
+        raise ValueError(f"itinerary must be a list, got {type(v).__name__}")
+    out = []
+    for i, pair in enumerate(v):
+        if type(pair) is not list or len(pair) != 2:
+            raise ValueError(f"itinerary[{i}] must be a [target, eta] pair")
+        out.append(Visit(target=pair[0], eta=pair[1]))
+    return tuple(out)
+
+
+def _pair_in(v: Any) -> tuple[Any, Any]:
+    if type(v) is not list or len(v) != 2:
+        raise ValueError("position must be an [east, north] pair")
+    return (v[0], v[1])
+
+
+_CONVERT_IN = {"itinerary": _visits_in, "position": _pair_in}
+
+
+def from_body(type_: str, body: Any) -> Message:
+    """Build the message of ``type_`` from a received body, or raise MessageRejected."""
+    cls = MESSAGE_TYPES.get(type_)
+    if cls is None:
+        raise MessageRejected("unknown_type", f"unknown message type {type_!r}")
+    if not isinstance(body, dict):
+        raise MessageRejected("bad_field", f"{type_}: body must be a map")
+    names = [f.name for f in fields(cls)]
+    missing = [n for n in names if n not in body]
+    extra = sorted(str(k) for k in body if k not in names)
+    if missing:
+        raise MessageRejected("bad_field", f"{type_}: missing field(s) {', '.join(missing)}")
+    if extra:
+        raise MessageRejected("bad_field", f"{type_}: unexpected field(s) {', '.join(extra)}")
+    try:
+        kwargs = {n: _CONVERT_IN[n](body[n]) if n in _CONVERT_IN else body[n] for n in names}
+        return cls(**kwargs)
+    except (ValueError, TypeError) as e:
+        raise MessageRejected("bad_field", f"{type_}: {e}") from None
+
+
+def _sort_maps(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return {k: _sort_maps(v[k]) for k in sorted(v)}
+    if isinstance(v, (list, tuple)):
+        return [_sort_maps(x) for x in v]
+    return v
+
+
+def canonical(type_: str, body: Mapping[str, Any]) -> bytes:
+    """The bytes a signature covers: msgpack of ``[type, body]``, map keys sorted at every level."""
+    return msgpack.packb([type_, _sort_maps(body)], use_bin_type=True)
+
+
+def default_sender(msg: Message) -> int | str:
+    """The ``from`` of a message: its vehicle when it has one, otherwise ``"gcs"``."""
+    return getattr(msg, "vehicle", "gcs")
+
+
+def envelope_bytes(type_: str, body: Mapping[str, Any], sender: int | str, *, sig: bytes | None = None,
+                   key: str | None = None) -> bytes:
+    """Pack an envelope map; raise ValueError if it would be over MAX_PAYLOAD."""
+    env: dict[str, Any] = {"v": SCHEMA_VERSION, "type": type_, "from": sender, "body": dict(body)}
+    if sig is not None:
+        env["sig"], env["key"] = sig, key
+    data = msgpack.packb(env, use_bin_type=True)
+    if len(data) > MAX_PAYLOAD:
+        raise ValueError(f"{type_} message is {len(data)} bytes, over the {MAX_PAYLOAD}-byte limit")
+    return data
+
+
+def encode(msg: Message, *, sender: int | str | None = None) -> bytes:
+    """Encode an unsigned message (signed types go through ``agentd.security.sign``)."""
+    if msg.TYPE in SIGNED_TYPES:
+        raise ValueError(f"{msg.TYPE} messages must be signed: use agentd.security.sign")
+    return envelope_bytes(msg.TYPE, to_body(msg), default_sender(msg) if sender is None else sender)
+
+
+def decode_envelope(payload: bytes) -> Envelope:
+    """Decode any envelope structurally (signatures are not checked here)."""
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise MessageRejected("not_msgpack", f"payload must be bytes, got {type(payload).__name__}")
+    if len(payload) > MAX_PAYLOAD:
+        raise MessageRejected("oversize", f"payload is {len(payload)} bytes, over the {MAX_PAYLOAD}-byte limit")
+    try:
+        env = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, use_list=True)
+    except (ValueError, TypeError, OverflowError, RecursionError, msgpack.UnpackException) as e:
+        raise MessageRejected("not_msgpack", f"not a msgpack document ({e or type(e).__name__})") from None
+    if not isinstance(env, dict):
+        raise MessageRejected("bad_envelope", f"envelope must be a map, got {type(env).__name__}")
+    if "v" not in env or type(env["v"]) is not int:
+        raise MessageRejected("bad_version", "envelope has no integer schema version 'v'")
+    if env["v"] != SCHEMA_VERSION:
+        raise MessageRejected("bad_version", f"schema version {env['v']} is not supported (this is {SCHEMA_VERSION})")
+    signed = "sig" in env or "key" in env
+    expected = {"v", "type", "from", "body"} | ({"sig", "key"} if signed else set())
+    if set(env) != expected:
+        missing = sorted(expected - set(env))
+        extra = sorted(str(k) for k in set(env) - expected)
+        raise MessageRejected("bad_envelope", f"envelope fields: missing {missing}, unexpected {extra}")
+    type_ = env["type"]
+    if type(type_) is not str:
+        raise MessageRejected("unknown_type", "envelope 'type' must be a string")
+    try:
+        sender = _sender(env["from"])
+    except ValueError as e:
+        raise MessageRejected("bad_envelope", str(e)) from None
+    message = from_body(type_, env["body"])
+    if hasattr(message, "vehicle") and message.vehicle != sender:
+        raise MessageRejected("sender_mismatch", f"{type_} from {sender!r} claims vehicle {message.vehicle}")
+    if not signed:
+        return Envelope(sender=sender, message=message)
+    if type_ not in SIGNED_TYPES:
+        raise MessageRejected("bad_envelope", f"{type_} messages are not signed, yet this one carries a signature")
+    sig, key = env["sig"], env["key"]
+    if type(sig) is not bytes or len(sig) != 64:
+        raise MessageRejected("bad_envelope", "sig must be 64 bytes")
+    try:
+        key = _str("key", key)
+    except ValueError as e:
+        raise MessageRejected("bad_envelope", str(e)) from None
+    return Envelope(sender=sender, message=message, sig=sig, key=key, signed_bytes=canonical(type_, env["body"]))
+
+
+def decode(payload: bytes) -> Message:
+    """Decode an unsigned message; signed types must go through ``security.Verifier``."""
+    env = decode_envelope(payload)
+    if env.message.TYPE in SIGNED_TYPES:
+        raise MessageRejected("needs_verifier", f"{env.message.TYPE} messages are signed: check them with Verifier.verify")
+    return env.message

@@ -1,0 +1,215 @@
+"""The wire codec: round trips, strict rejection with reasons, and fuzzing that only ever yields PeerProtocolError."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agentd.errors import PeerProtocolError
+from agentd.wire import (MAX_PAYLOAD, Command, MessageRejected, MissionOffer, Observation, Proposal, StatusQuery,
+                         StatusReply, VehicleState, Visit, canonical, decode, decode_envelope, encode, to_body)
+
+
+def proposal(**kw):
+    base = dict(vehicle=2, epoch=7, round=1, revision=3, committed="t4",
+                itinerary=(Visit(target="t4", eta=12.5), Visit(target="t9", eta=40.0)), utility=0.125, sent_at=101.5)
+    base.update(kw)
+    return Proposal(**base)
+
+
+def state(**kw):
+    base = dict(vehicle=1, t=5.0, position=(10.0, -3.5), alt=30.0, fuel=88.0, mode="AUTO", intention="planning",
+                committed=None, epoch=2)
+    base.update(kw)
+    return VehicleState(**base)
+
+
+UNSIGNED = [
+    proposal(),
+    proposal(committed=None, itinerary=()),
+    Observation(vehicle=3, target="t1", t=99.0, seq=17),
+    state(),
+    StatusQuery(),
+    StatusReply(vehicle=4, t=1.0, status={"fuel": 50.0, "counters": {"deadline_misses": 0}, "itinerary": [["t1", 3.0]]}),
+]
+
+
+def raw(type_, body, *, sender=1, v=1, **extra):
+    return msgpack.packb({"v": v, "type": type_, "from": sender, "body": body, **extra}, use_bin_type=True)
+
+
+def reason_of(payload):
+    with pytest.raises(MessageRejected) as e:
+        decode(payload)
+    return e.value.reason
+
+
+@pytest.mark.parametrize("msg", UNSIGNED, ids=lambda m: m.TYPE)
+def test_round_trip(msg):
+    assert decode(encode(msg)) == msg
+
+
+def test_envelope_shape_and_sender():
+    env = msgpack.unpackb(encode(proposal()))
+    assert env["v"] == 1 and env["type"] == "proposal" and env["from"] == 2
+    assert env["body"]["itinerary"] == [["t4", 12.5], ["t9", 40.0]]
+    assert decode_envelope(encode(StatusQuery(), sender="gcs")).sender == "gcs"
+
+
+def test_ints_coerce_to_floats_and_lists_to_tuples():
+    p = Proposal(vehicle=1, epoch=0, round=0, revision=0, committed=None, itinerary=[Visit(target="a", eta=3)],
+                 utility=1, sent_at=0)
+    assert isinstance(p.itinerary, tuple) and p.itinerary[0].eta == 3.0 and type(p.utility) is float
+    assert decode(encode(p)) == p
+
+
+@pytest.mark.parametrize("kw, fragment", [
+    (dict(vehicle=-1), "vehicle must be >= 0"),
+    (dict(vehicle=True), "vehicle must be an integer"),
+    (dict(epoch=1.5), "epoch must be an integer"),
+    (dict(utility=math.nan), "utility must be finite"),
+    (dict(sent_at=math.inf), "sent_at must be finite"),
+    (dict(committed=""), "committed must have 1.."),
+    (dict(itinerary=("t1",)), "itinerary[0] must be a Visit"),
+])
+def test_dataclasses_validate_themselves(kw, fragment):
+    with pytest.raises(ValueError) as e:
+        proposal(**kw)
+    assert fragment in str(e.value)
+
+
+def test_command_target_vehicle():
+    ok = dict(revision=1, kind="rtl", args={}, issued_at=0.0)
+    assert Command(target_vehicle="all", **ok).target_vehicle == "all"
+    assert Command(target_vehicle=3, **ok).target_vehicle == 3
+    for bad in ("some", -1, 2.0, None):
+        with pytest.raises(ValueError, match="target_vehicle"):
+            Command(target_vehicle=bad, **ok)
+    with pytest.raises(ValueError, match="kind must be one of"):
+        Command(target_vehicle=1, revision=1, kind="selfdestruct", args={}, issued_at=0.0)
+
+
+def test_signed_types_are_not_encoded_or_decoded_unsigned():
+    offer = MissionOffer(revision=1, mission={"name": "m"}, issued_at=0.0)
+    with pytest.raises(ValueError, match="must be signed"):
+        encode(offer)
+    payload = raw("mission", to_body(offer), sender="gcs")
+    assert reason_of(payload) == "needs_verifier"
+    assert decode_envelope(payload).sig is None  # structurally fine; the Verifier calls it unsigned
+
+
+@pytest.mark.parametrize("payload, reason", [
+    (b"", "not_msgpack"),
+    (b"\xc1", "not_msgpack"),  # never-used msgpack byte
+    (msgpack.packb({"v": 1}) + b"\x00", "not_msgpack"),  # trailing data
+    (msgpack.packb([1, 2]), "bad_envelope"),
+    (raw("proposal", {}, v=2), "bad_version"),
+    (raw("proposal", {}, v="1"), "bad_version"),
+    (msgpack.packb({"type": "proposal", "from": 1, "body": {}}), "bad_version"),
+    (raw("teleport", {}), "unknown_type"),
+    (raw(5, {}), "unknown_type"),
+    (raw("observation", {"vehicle": 1, "target": "t", "t": 1.0}), "bad_field"),  # missing seq
+    (raw("observation", {"vehicle": 1, "target": "t", "t": 1.0, "seq": 0, "x": 1}), "bad_field"),
+    (raw("observation", {"vehicle": 1, "target": "t", "t": "1.0", "seq": 0}), "bad_field"),
+    (raw("observation", {"vehicle": 1, "target": "t", "t": float("nan"), "seq": 0}), "bad_field"),
+    (raw("observation", {"vehicle": 1, "target": 7, "t": 1.0, "seq": 0}), "bad_field"),
+    (raw("observation", {"vehicle": 2, "target": "t", "t": 1.0, "seq": 0}, sender=1), "sender_mismatch"),
+    (raw("observation", {"vehicle": 1, "target": "t", "t": 1.0, "seq": 0}, extra=1), "bad_envelope"),
+    (raw("observation", {"vehicle": 1, "target": "t", "t": 1.0, "seq": 0}, sender=None), "bad_envelope"),
+    (raw("observation", [1, 2]), "bad_field"),
+    (raw("status_reply", {"vehicle": 1, "t": 0.0, "status": {"x": float("inf")}}), "bad_field"),
+    (raw("status_reply", {"vehicle": 1, "t": 0.0, "status": []}), "bad_field"),
+    (msgpack.packb({"v": 1, "type": "status_reply", "from": 1,
+                    "body": {"vehicle": 1, "t": 0.0, "status": {1: 2}}}, strict_types=False), "not_msgpack"),
+    (raw("proposal", {**to_body(proposal(vehicle=1)), "itinerary": [["t1"]]}), "bad_field"),
+    (raw("proposal", {**to_body(proposal(vehicle=1)), "itinerary": "t1"}), "bad_field"),
+    (raw("state", {**to_body(state()), "position": [1.0, 2.0, 3.0]}), "bad_field"),
+    (raw("state", {**to_body(state()), "position": [1.0, None]}), "bad_field"),
+    (raw("status_query", {}, sig=b"x" * 64, key="k"), "bad_envelope"),
+    (b"\x00" * (MAX_PAYLOAD + 1), "oversize"),
+])
+def test_malformed_payloads_are_rejected_with_a_reason(payload, reason):
+    assert reason_of(payload) == reason
+
+
+def test_reasons_are_readable():
+    with pytest.raises(PeerProtocolError, match=r"bad_field: observation: missing field\(s\) seq"):
+        decode(raw("observation", {"vehicle": 1, "target": "t", "t": 1.0}))
+    with pytest.raises(PeerProtocolError, match="schema version 2 is not supported"):
+        decode(raw("proposal", {}, v=2))
+
+
+def test_deep_and_ext_values_in_free_form_maps():
+    deep: object = 1
+    for _ in range(40):
+        deep = {"a": deep}
+    assert reason_of(raw("status_reply", {"vehicle": 1, "t": 0.0, "status": deep})) == "bad_field"
+    ext = msgpack.ExtType(5, b"xx")
+    assert reason_of(raw("status_reply", {"vehicle": 1, "t": 0.0, "status": {"e": ext}})) == "bad_field"
+    assert reason_of(b"\x91" * 5000) == "not_msgpack"  # nesting past the unpacker's stack
+
+
+def test_encode_refuses_oversize_messages():
+    big = StatusReply(vehicle=1, t=0.0, status={"blob": b"x" * MAX_PAYLOAD})
+    with pytest.raises(ValueError, match="over the"):
+        encode(big)
+
+
+def test_canonical_is_key_order_independent():
+    assert canonical("mission", {"b": 1, "a": {"y": 2, "x": 3}}) == canonical("mission", {"a": {"x": 3, "y": 2}, "b": 1})
+
+
+# --- fuzzing: whatever arrives, decode returns a message or raises PeerProtocolError ---
+
+def _decode_or_reject(payload: bytes) -> None:
+    try:
+        decode(payload)
+    except PeerProtocolError:
+        pass
+
+
+def test_random_bytes_and_truncations():
+    rng = random.Random(1234)
+    for _ in range(3000):
+        _decode_or_reject(bytes(rng.randrange(256) for _ in range(rng.randrange(64))))
+    for msg in UNSIGNED:
+        good = encode(msg)
+        for cut in range(len(good)):
+            _decode_or_reject(good[:cut])
+        for _ in range(200):  # bit flips
+            b = bytearray(good)
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+            _decode_or_reject(bytes(b))
+
+
+plain = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+    | st.binary(max_size=8),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=4),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(type_=st.sampled_from(["proposal", "observation", "state", "mission", "command", "status_query",
+                              "status_reply", "x"]),
+       body=plain, sender=plain)
+def test_type_confusion(type_, body, sender):
+    _decode_or_reject(msgpack.packb({"v": 1, "type": type_, "from": sender, "body": body}, use_bin_type=True))
+
+
+@settings(max_examples=200, deadline=None)
+@given(msg=st.sampled_from(UNSIGNED), field=st.integers(0, 20), value=plain)
+def test_one_field_replaced_by_anything(msg, field, value):
+    body = to_body(msg)
+    if not body:
+        return
+    name = sorted(body)[field % len(body)]
+    body[name] = value
+    _decode_or_reject(msgpack.packb({"v": 1, "type": msg.TYPE, "from": getattr(msg, "vehicle", 1), "body": body},
+                                    use_bin_type=True))
