@@ -49,22 +49,57 @@ class NegotiationStats:
     planner_calls: int = 0
 
 
+@dataclass(frozen=True, kw_only=True)
+class LinkModel:
+    """How the simulated V2V network mistreats proposals (each message independently)."""
+
+    drop: float = 0.0  # probability a proposal is lost
+    delay: float = 0.0  # probability it arrives one exchange late (stale)
+    reorder: bool = False  # shuffle each inbox
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "delay"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"link {name} must be in [0, 1], got {v}")
+
+
 class DsaStrategy:
-    """Every vehicle runs its own ``Negotiator``; rounds are exchanged synchronously, optionally lossy."""
+    """Every vehicle runs its own ``Negotiator``; rounds are exchanged synchronously over a ``LinkModel``."""
 
     name = "decentralized"
 
-    def __init__(self, problem: Problem, seed: int, *, drop_rate: float = 0.0, max_expansions: int = 48) -> None:
+    def __init__(self, problem: Problem, seed: int, *, link: LinkModel | None = None, max_expansions: int = 48,
+                 p: float | None = None, n_neg: int | None = None) -> None:
         self.problem = problem
         self.vehicles = sorted(problem.homes)
         self.negotiators = {
-            vid: Negotiator(problem, vid, rng=random.Random(f"{seed}/dsa/{vid}"), max_expansions=max_expansions)
+            vid: Negotiator(problem, vid, rng=random.Random(f"{seed}/dsa/{vid}"), max_expansions=max_expansions,
+                            p=p, n_neg=n_neg)
             for vid in self.vehicles
         }
-        self.drop_rate = drop_rate
+        self.link = link or LinkModel()
         self.net_rng = random.Random(f"{seed}/net")
         self.stats = NegotiationStats()
+        self.exchanges: list[int] = []  # proposal exchanges each epoch took
         self._epoch = 0
+        self._late: dict[int, list[Proposal]] = {vid: [] for vid in self.vehicles}
+
+    def _deliver(self, sent: Mapping[int, Proposal], to: int) -> list[Proposal]:
+        inbox, self._late[to] = self._late[to], []
+        link, rng = self.link, self.net_rng
+        for src, prop in sent.items():
+            if src == to:
+                continue
+            if link.drop and rng.random() < link.drop:
+                continue
+            if link.delay and rng.random() < link.delay:
+                self._late[to].append(prop)
+                continue
+            inbox.append(prop)
+        if link.reorder:
+            rng.shuffle(inbox)
+        return inbox
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:
@@ -72,19 +107,20 @@ class DsaStrategy:
         epoch = self._epoch
         self._epoch += 1
         memo: dict[tuple[int, frozenset[int]], Itinerary] = {}
-        actions = {vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
-                                                    previous=previous.get(vid), last_obs=last_obs)
-                   for vid in self.vehicles}
+        actions: dict[int, Send | Plan | Done] = {
+            vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
+                                             previous=previous.get(vid), last_obs=last_obs)
+            for vid in self.vehicles}
         outcome: dict[int, Itinerary] = {}
         alive = frozenset(self.vehicles)
+        exchanges = 0
         while len(outcome) < len(self.vehicles):
-            sent: dict[int, Proposal] = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
-            for vid in list(actions):
+            exchanges += 1
+            sent = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
+            for vid in self.vehicles:
                 if vid in outcome:
                     continue
-                inbox = {src: p for src, p in sent.items()
-                         if src != vid and (self.drop_rate == 0.0 or self.net_rng.random() >= self.drop_rate)}
-                action = self.negotiators[vid].on_proposals(inbox, alive=alive)
+                action = self.negotiators[vid].on_proposals(self._deliver(sent, vid), alive=alive)
                 while isinstance(action, Plan):
                     key = (vid, action.request.candidates)
                     planned = memo.get(key)
@@ -99,6 +135,7 @@ class DsaStrategy:
                     self.stats.collisions += action.outcome.collisions
                     self.stats.incomplete += int(not action.outcome.complete)
                 actions[vid] = action
+        self.exchanges.append(exchanges)
         return outcome
 
 

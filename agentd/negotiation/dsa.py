@@ -26,7 +26,7 @@ from __future__ import annotations
 import enum
 import random
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Iterable, Sequence
 
 from agentd.errors import PlanningError
 from agentd.model.problem import Problem
@@ -116,6 +116,7 @@ class Negotiator:
         self.max_expansions = max_expansions
         self.state = State.IDLE
         self.known: dict[int, Itinerary] = {}  # last proposal heard from each peer
+        self._stamps: dict[int, tuple[int, int]] = {}  # (epoch, round) of each known proposal
         self._epoch = -1
         self._round = 0
         self._now = 0
@@ -157,37 +158,49 @@ class Negotiator:
     def _proposal(self) -> Proposal:
         return Proposal(vehicle=self.vehicle, epoch=self._epoch, round=self._round, itinerary=self._mine)
 
-    def _peers(self, received: Mapping[int, Proposal]) -> dict[int, Itinerary]:
-        """This round's peer itineraries; a missing (or stale) one is the last known, minus what is past."""
-        for vid, prop in received.items():
-            if vid != self.vehicle:
-                self.known[vid] = prop.itinerary
+    def _peers(self, received: Iterable[Proposal]) -> tuple[dict[int, Itinerary], set[int]]:
+        """This round's peer itineraries and who was heard this round.
+
+        Every proposal heard (even a late one of an earlier round) refreshes that
+        peer's last known proposal; a peer not heard this round is planned
+        around with its last known one, minus the visits already past.
+        """
+        heard: set[int] = set()
+        for prop in received:
+            if prop.vehicle == self.vehicle:
+                continue
+            if prop.epoch == self._epoch and prop.round == self._round:
+                heard.add(prop.vehicle)
+            stamp = (prop.epoch, prop.round)
+            if stamp >= self._stamps.get(prop.vehicle, (-1, -1)):
+                self._stamps[prop.vehicle] = stamp
+                self.known[prop.vehicle] = prop.itinerary
         out: dict[int, Itinerary] = {}
         for vid, it in self.known.items():
-            prop = received.get(vid)
-            if prop is not None and prop.epoch == self._epoch:
+            if vid in heard:
                 out[vid] = it
             else:
                 live = tuple(v for v in it.visits if v.done > self._now)
                 keep_commit = it.committed and bool(live) and live[0] == it.visits[0]
                 out[vid] = Itinerary(vehicle=vid, visits=live, committed=keep_commit)
-        return out
+        return out, heard
 
-    def on_proposals(self, received: Mapping[int, Proposal], *, alive: frozenset[int] | None = None) -> Action:
-        """Feed the peers' proposals of the current round (late ones already left out by the driver)."""
-        current = {vid: p for vid, p in received.items() if p.epoch == self._epoch and p.round == self._round}
+    def on_proposals(self, received: Iterable[Proposal], *, alive: frozenset[int] | None = None) -> Action:
+        """Feed the peers' proposals that arrived for the current round (any order, any staleness)."""
+        if self.state not in (State.AWAIT_PROPOSALS, State.AWAIT_FINALS):
+            raise PlanningError(f"negotiator of vehicle {self.vehicle}: event 'proposals' is illegal in state {self.state.value!r}")
+        peers, heard = self._peers(received)
         if self.state is State.AWAIT_FINALS:
             self._move(Event.PROPOSALS, State.IDLE)
-            final = resolve(self._mine, self._peers(current))
+            final = resolve(self._mine, peers)
             expected = (alive if alive is not None else frozenset(self.known)) - {self.vehicle}
-            complete = expected <= set(current)
+            complete = expected <= heard
             if not final.committed and final.visits and not complete:
                 final = Itinerary(vehicle=self.vehicle)  # hold: not safe to take a new commitment
             elif not final.committed and final.visits:
                 final = Itinerary(vehicle=self.vehicle, visits=final.visits, committed=True, utility=final.utility,
                                   exposure=final.exposure, flight_m=final.flight_m)
             return Done(Outcome(itinerary=final, complete=complete, replans=self._replans, collisions=self._collisions))
-        peers = self._peers(current)
         collision, conflict_free, _ = check_strategic_collisions(self._mine, peers.values(), range(self.problem.n))
         self._collisions += int(collision)
         r = self.rng.random()

@@ -1,0 +1,74 @@
+"""ECI (eq. 2) and utility (eq. 9, 11-12) against hand computations."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from agentd.model.eci import EventModel, UtilityModel
+from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
+
+import numpy as np
+
+CONST = EventModel(starts=(0,), p=(1e-4,), linear=False, c=1.0)
+LINEAR = EventModel(starts=(0,), p=(1e-4,), linear=True, c=2.0)
+PIECES = EventModel(starts=(0, 10), p=(1e-4, 1e-3), linear=False, c=1.0)
+
+
+def test_constant_cost_gap_is_p_times_length() -> None:
+    # Table 5-1: ECI_worst = P_E x idle_worst with the unitary cost.
+    assert CONST.gap_eci(0, 138) == pytest.approx(0.0138)
+    assert CONST.gap_eci(5, 5) == 0.0
+
+
+def test_linear_cost_sums_the_detection_delays() -> None:
+    # sum_{s=0}^{2} p * c * (3 - s) = p * c * (3 + 2 + 1)
+    assert LINEAR.gap_eci(0, 3) == pytest.approx(1e-4 * 2.0 * 6)
+
+
+def test_piecewise_rate_integrates_each_piece() -> None:
+    assert PIECES.gap_eci(5, 15) == pytest.approx(5 * 1e-4 + 5 * 1e-3)
+
+
+def test_gain_matches_the_definition_for_every_model() -> None:
+    um = UtilityModel((CONST, LINEAR, PIECES), beta=0.8)
+    for k in range(3):
+        for last, obs, end in [(0, 7, 60), (3, 30, 60), (0, 60, 60), (10, 11, 40)]:
+            expected = sum(um.utility(k, obs, t) - um.utility(k, last, t) for t in range(obs, end + 1))
+            assert um.gain(k, last, obs, end) == pytest.approx(expected, rel=1e-9, abs=1e-15)
+
+
+def test_gain_rewards_neglected_targets_and_is_zero_outside_the_window() -> None:
+    um = UtilityModel((CONST,), beta=0.8)
+    assert um.gain(0, 0, 30, 60) > um.gain(0, 25, 30, 60) > 0
+    assert um.gain(0, 0, 61, 60) == 0.0
+
+
+def test_beta_outside_range_is_rejected() -> None:
+    with pytest.raises(ValueError, match="beta"):
+        UtilityModel((CONST,), beta=1.5)
+
+
+def test_run_metrics_from_a_hand_made_log() -> None:
+    models = (CONST, CONST)
+    log = [(10, 0), (30, 1), (50, 0)]
+    m = run_metrics(models, 0.8, log, 60)
+    assert m.t_exp == 30
+    assert m.idle_worst == 40  # target 0 between 10 and 50
+    assert m.eci_worst == pytest.approx(40e-4)
+    series = instantaneous_eci(models, log, 60)
+    assert series[10] == pytest.approx(1e-4 * (0 + 10))
+    assert series[60] == pytest.approx(1e-4 * (10 + 30))
+    assert m.eci_mean == pytest.approx(float(np.mean(series[1:])))
+    assert 0 < m.utility_worst <= m.utility_mean < 1
+
+
+def test_never_visited_target_makes_exploration_time_infinite() -> None:
+    m = run_metrics((CONST, CONST), 0.8, [(5, 0)], 20)
+    assert math.isinf(m.t_exp) and m.idle_worst == 20
+
+
+def test_efficiency_is_the_ratio_where_defined() -> None:
+    e = efficiency(np.array([0.0, 1.0, 2.0]), np.array([0.0, 2.0, 2.0]))
+    assert list(e) == [0.5, 1.0]
