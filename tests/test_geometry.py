@@ -203,7 +203,7 @@ EXAMPLE = Geometry.from_mission(load_mission(MISSIONS / "example.yaml"))
 coord = st.floats(min_value=0, max_value=600, allow_nan=False)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.tuples(coord, coord), st.tuples(coord, coord))
 def test_paths_on_the_demo_map_are_free_and_no_shorter_than_straight(a: tuple, b: tuple) -> None:
     if not (EXAMPLE.is_free(a) and EXAMPLE.is_free(b)):
@@ -216,3 +216,11 @@ def test_paths_on_the_demo_map_are_free_and_no_shorter_than_straight(a: tuple, b
     assert not EXAMPLE.violates(path)
     assert EXAMPLE.distance(a, b) == pytest.approx(length(path))
     assert EXAMPLE.distance(a, b) >= math.dist(a, b) - 1e-9
+
+
+def test_a_pickled_geometry_answers_the_same() -> None:
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(EXAMPLE))  # the batch simulator may ship it to worker processes
+    for a, b in [((30, 30), (540, 560)), ((100, 300), (500, 300))]:
+        assert clone.path(a, b) == EXAMPLE.path(a, b)

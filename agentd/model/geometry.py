@@ -127,8 +127,6 @@ class Geometry:
         grown = [s.buffer(self.margin_m, join_style="mitre", mitre_limit=MITRE_LIMIT) for s in nfz]
         self._forbidden = shapely.unary_union(grown) if grown else None
         self._threats = [(t, _shape(t.polygon, f"threat {t.id!r}")) for t in self.threats]
-        for _, shape in self._threats:
-            shapely.prepare(shape)
         self._fast = not nfz and not self.roi_holes and _is_convex(self.roi)
         free = area if self._forbidden is None else area.difference(self._forbidden)
         self._free_parts = _polygons(free)
@@ -137,11 +135,19 @@ class Geometry:
         self._components = _polygons(self._tol)
         self._roi_tol = area.buffer(EPSILON, join_style="mitre")
         self._nfz_core = None if self._nfz is None else self._nfz.buffer(-EPSILON, join_style="mitre")
-        for g in (self._tol, self._roi_tol, self._nfz_core, *self._components):
-            if g is not None:
-                shapely.prepare(g)
+        self._prepare()
         self._graph: tuple[np.ndarray, list[list[tuple[int, float]]]] | None = None
         self._legs: dict[tuple[Point, Point], tuple[tuple[Point, ...], float]] = {}
+
+    def _prepare(self) -> None:
+        """Index the shapes queried many times (preparation does not survive pickling)."""
+        for g in (self._tol, self._roi_tol, self._nfz_core, *self._components, *(s for _, s in self._threats)):
+            if g is not None:
+                shapely.prepare(g)
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._prepare()
 
     # -- free space ---------------------------------------------------------------
 
