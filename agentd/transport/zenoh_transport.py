@@ -1,0 +1,295 @@
+"""The Eclipse Zenoh transport: a thin pump between Zenoh's threads and the asyncio loop.
+
+Theory of operation. Zenoh calls our callbacks on its own threads. A callback
+does the least it can: copy the key and payload out of the Zenoh objects, then
+hand them to the loop with ``loop.call_soon_threadsafe``; it never blocks, never
+calls Zenoh and never runs daemon code. Handlers then run on the loop.
+
+Queryables: the Zenoh callback hands the ``Query`` object itself to the loop;
+the loop computes the reply, calls ``query.reply`` and then ``query.drop()``
+(which tells the querier this queryable is done). The Zenoh thread never waits
+for the loop. Queries use a callback whose *drop* hook fires when Zenoh
+finishes the query (all replies in, or timeout), which resolves a future on the
+loop: ``await query(...)`` never blocks the loop either.
+
+If the loop falls behind, at most ``max_pending`` samples wait for it; the rest
+are dropped and counted (``overflow_dropped``) rather than queued without bound.
+
+Configuration: peer mode, no router, multicast scouting off unless a config
+file turns it on, and endpoints from the file or from arguments (see
+:func:`make_config` and deploy/zenoh/).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import os
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import zenoh
+
+from agentd.transport.base import (Declaration, LivelinessHandler, QueryHandler, SampleHandler, TransportError,
+                                   new_counters, run_handler)
+from agentd.transport.keys import check_keyexpr, is_concrete
+
+log = logging.getLogger("agentd.transport")
+
+DEFAULT_LEASE_MS = 1000  # a silent peer's tokens vanish within about a lease
+MAX_PUBLISHERS = 64
+
+
+def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Sequence[str] = (),
+                connect: Sequence[str] = (), lease_ms: int | None = None) -> zenoh.Config:
+    """A Zenoh config: the file (if any), then our defaults for what it leaves unset, then the arguments.
+
+    Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false`` and, without a file, listening on
+    ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
+    file's endpoints when given.
+    """
+    try:
+        config = zenoh.Config.from_file(os.fspath(config_file)) if config_file is not None else zenoh.Config()
+        if config_value(config, "mode") is None:
+            config.insert_json5("mode", '"peer"')
+        if config_value(config, "scouting/multicast/enabled") is None:
+            config.insert_json5("scouting/multicast/enabled", "false")
+        if config_file is None:
+            config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+            lease_ms = DEFAULT_LEASE_MS if lease_ms is None else lease_ms
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect:
+            config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if lease_ms is not None:
+            config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    except zenoh.ZError as e:
+        raise TransportError(f"bad Zenoh configuration ({config_file or 'defaults'}): {e}") from None
+    return config
+
+
+def config_value(config: zenoh.Config, path: str) -> Any:
+    """One setting of a Zenoh config as a Python value (``None`` when unset)."""
+    return json.loads(config.get_json(path))
+
+
+class ZenohTransport:
+    """:class:`agentd.transport.base.Transport` over one Zenoh session."""
+
+    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop, *, max_pending: int = 10_000) -> None:
+        self.session = session
+        self.loop = loop
+        self.closed = False
+        self.counters = new_counters()
+        self.max_pending = max_pending
+        self._pending = 0
+        self._lock = threading.Lock()  # guards _pending between Zenoh threads and the loop
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._decls: list[Declaration] = []
+
+    @classmethod
+    async def open(cls, config: zenoh.Config | None = None, **config_args: Any) -> ZenohTransport:
+        """Open a session (in a worker thread: Zenoh may wait for endpoints) bound to the running loop."""
+        loop = asyncio.get_running_loop()
+        cfg = config if config is not None else make_config(**config_args)
+        try:
+            session = await asyncio.to_thread(zenoh.open, cfg)
+        except zenoh.ZError as e:
+            raise TransportError(f"cannot open a Zenoh session: {e}") from None
+        return cls(session, loop)
+
+    # --- from Zenoh threads to the loop ---
+
+    def _post(self, fn: Callable[..., None], *args: Any) -> bool:
+        """Queue ``fn(*args)`` on the loop (called on a Zenoh thread); False if it could not be."""
+        with self._lock:
+            if self._pending >= self.max_pending:
+                self.counters["overflow_dropped"] += 1
+                return False
+            self._pending += 1
+        try:
+            self.loop.call_soon_threadsafe(self._run, fn, args)
+            return True
+        except RuntimeError:  # the loop is closed: we are shutting down
+            with self._lock:
+                self._pending -= 1
+            return False
+
+    def _run(self, fn: Callable[..., None], args: tuple[Any, ...]) -> None:
+        with self._lock:
+            self._pending -= 1
+        if not self.closed:
+            fn(*args)
+
+    def _declared(self, kind: str, keyexpr: str, entity: Any) -> Declaration:
+        decl = Declaration(kind, keyexpr, entity.undeclare)
+        self._decls.append(decl)
+        return decl
+
+    # --- the Transport interface ---
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise TransportError("the Zenoh transport is closed")
+
+    async def publish(self, key: str, payload: bytes) -> None:
+        self._check_open()
+        if not is_concrete(check_keyexpr(key)):
+            raise ValueError(f"cannot publish on a wildcard key expression {key!r}")
+        try:
+            pub = self._publishers.get(key)
+            if pub is None and len(self._publishers) < MAX_PUBLISHERS:
+                pub = self._publishers[key] = self.session.declare_publisher(key, express=True)
+            if pub is not None:
+                pub.put(bytes(payload))
+            else:
+                self.session.put(key, bytes(payload), express=True)
+        except zenoh.ZError as e:
+            raise TransportError(f"publish on {key} failed: {e}") from None
+        self.counters["published"] += 1
+
+    def subscribe(self, keyexpr: str, handler: SampleHandler) -> Declaration:
+        self._check_open()
+        check_keyexpr(keyexpr)
+        decl: Declaration
+
+        def deliver(key: str, payload: bytes) -> None:
+            if not decl.closed:
+                self.counters["delivered"] += 1
+                run_handler(self.counters, "subscriber", key, handler, key, payload)
+
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._post(deliver, str(sample.key_expr), sample.payload.to_bytes())
+
+        sub = self._zcall(lambda: self.session.declare_subscriber(keyexpr, zenoh.handlers.Callback(on_sample)))
+        decl = self._declared("subscriber", keyexpr, sub)
+        return decl
+
+    def queryable(self, keyexpr: str, handler: QueryHandler) -> Declaration:
+        self._check_open()
+        check_keyexpr(keyexpr)
+        decl: Declaration
+
+        def answer(query: zenoh.Query, key: str, payload: bytes | None) -> None:
+            try:
+                if decl.closed:
+                    return
+                reply = run_handler(self.counters, "queryable", key, handler, key, payload)
+                if reply is None:
+                    return
+                if not isinstance(reply, (bytes, bytearray)):
+                    self.counters["reply_errors"] += 1
+                    log.warning("transport.bad_reply key=%s type=%s", key, type(reply).__name__)
+                    return
+                query.reply(keyexpr if is_concrete(keyexpr) else key, bytes(reply))
+                self.counters["queries_served"] += 1
+            except zenoh.ZError as e:  # the querier gave up, or the session is closing
+                self.counters["reply_errors"] += 1
+                log.info("transport.reply_failed key=%s error=%s", key, e)
+            finally:
+                query.drop()
+
+        def on_query(query: zenoh.Query) -> None:  # Zenoh thread
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            if not self._post(answer, query, str(query.key_expr), payload):
+                query.drop()
+
+        q = self._zcall(lambda: self.session.declare_queryable(keyexpr, zenoh.handlers.Callback(on_query)))
+        decl = self._declared("queryable", keyexpr, q)
+        return decl
+
+    async def query(self, selector: str, *, timeout: float, payload: bytes | None = None) -> list[tuple[str, bytes]]:
+        self._check_open()
+        if not timeout > 0:
+            raise ValueError(f"query timeout must be > 0, got {timeout}")
+        check_keyexpr(selector.split("?", 1)[0])
+        replies: list[tuple[str, bytes]] = []
+        errors = [0]
+        done = self.loop.create_future()
+
+        def on_reply(reply: zenoh.Reply) -> None:  # Zenoh thread; list.append is atomic
+            ok = reply.ok
+            if ok is None:
+                errors[0] += 1
+            else:
+                replies.append((str(ok.key_expr), ok.payload.to_bytes()))
+
+        def finish() -> None:
+            if not done.done():
+                done.set_result(None)
+
+        def on_done() -> None:  # Zenoh thread, once the query is over
+            try:
+                self.loop.call_soon_threadsafe(finish)
+            except RuntimeError:
+                pass
+
+        self.counters["queries_sent"] += 1
+        self._zcall(lambda: self.session.get(
+            selector, zenoh.handlers.Callback(on_reply, on_done), timeout=timeout, payload=payload,
+            target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE))
+        try:
+            await asyncio.wait_for(done, timeout + 1.0)  # Zenoh ends it at `timeout`; this is a safety net
+        except TimeoutError:
+            log.warning("transport.query_stuck selector=%s", selector)
+        self.counters["replies_received"] += len(replies)
+        self.counters["reply_errors"] += errors[0]
+        return list(replies)
+
+    def liveliness_token(self, key: str) -> Declaration:
+        self._check_open()
+        if not is_concrete(check_keyexpr(key)):
+            raise ValueError(f"a liveliness token needs a concrete key, got {key!r}")
+        token = self._zcall(lambda: self.session.liveliness().declare_token(key))
+        return self._declared("token", key, token)
+
+    def watch_liveliness(self, keyexpr: str, handler: LivelinessHandler) -> Declaration:
+        self._check_open()
+        check_keyexpr(keyexpr)
+        decl: Declaration
+
+        def notify(key: str, alive: bool) -> None:
+            if not decl.closed:
+                run_handler(self.counters, "liveliness", key, handler, key, alive)
+
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
+            self._post(notify, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self._zcall(lambda: self.session.liveliness().declare_subscriber(
+            keyexpr, zenoh.handlers.Callback(on_sample), history=True))
+        decl = self._declared("liveliness_watcher", keyexpr, sub)
+        return decl
+
+    async def close(self) -> None:
+        """Undeclare everything and close the session (peers see our tokens go at once)."""
+        if self.closed:
+            return
+        self.closed = True
+        for decl in reversed(self._decls):
+            decl.close()
+        self._decls.clear()
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass
+        self._publishers.clear()
+        try:
+            await asyncio.to_thread(self.session.close)
+        except zenoh.ZError as e:
+            log.info("transport.close_failed error=%s", e)
+
+    # --- helpers ---
+
+    def _zcall(self, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except zenoh.ZError as e:
+            raise TransportError(str(e)) from None
+
+    def peers(self) -> list[str]:
+        """Zenoh ids of the peers this session is connected to (for diagnostics and tests)."""
+        return [str(z) for z in self.session.info.peers_zid()]
