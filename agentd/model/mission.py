@@ -3,7 +3,7 @@
 This is what the operator states (``mission.yaml``) once parsed: everything is in
 SI units in a local east/north frame (metres, seconds) anchored at a geodetic
 origin. ``agentd.model.template`` parses and validates YAML into these objects;
-``MissionModel`` (below) is the integer-step view the planning core works in.
+``agentd.model.problem.Problem`` is the integer-step view the planning core works in.
 
 Units, fixed once here so nothing else has to guess:
 - positions: metres east/north of ``origin``;
