@@ -95,18 +95,23 @@ def parse_trace(net: IntentionNetwork, replay: str) -> list[TraceStep]:
 
 def _search(net: IntentionNetwork, text: str) -> Verdict:
     spin, gcc = tools()
-    depth_limit = 40 * (net.deadline_ticks + 10) * (len(net.intentions) + 2)
+    # About 7 steps per tick and a few per handoff; pan is rerun deeper (no recompile) if short.
+    depth_limit = 10 * (net.deadline_ticks + 10) + 40 * (net.max_replans + 2) * len(net.intentions)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="agentd-verify-") as tmp:
         cwd = Path(tmp)
         (cwd / "model.pml").write_text(text)
         _run([spin, "-a", "model.pml"], cwd, "spin -a")
         _run([gcc, "-O0", "-w", "-DSAFETY", "-o", "pan", "pan.c"], cwd, "gcc")
-        pan_started = time.perf_counter()
-        out = _run(["./pan", f"-m{depth_limit}", "-w18"], cwd, "pan")
-        pan_seconds = time.perf_counter() - pan_started
-        if "max search depth too small" in out:
-            raise TimingError(f"pan's search depth {depth_limit} is too small (our bug):\n{out}")
+        for _ in range(4):
+            pan_started = time.perf_counter()
+            out = _run(["./pan", f"-m{depth_limit}", "-w18"], cwd, "pan")
+            pan_seconds = time.perf_counter() - pan_started
+            if "max search depth too small" not in out:
+                break
+            depth_limit *= 4
+        else:
+            raise TimingError(f"pan's search depth {depth_limit} is still too small (our bug):\n{out}")
         errors = _count(r"errors: (\d+)", out)
         trace = None
         if errors:
