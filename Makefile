@@ -12,6 +12,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	@command -v spin >/dev/null 2>&1 || { echo "installing the SPIN model checker (Debian package spin)"; \
 	  (apt-get update -qq && apt-get install -y -qq spin) >/dev/null || echo "warning: could not install spin"; }
+	@command -v gcc >/dev/null 2>&1 || { echo "installing gcc (SPIN preprocesses with it and compiles its verifier)"; \
+	  (apt-get update -qq && apt-get install -y -qq gcc) >/dev/null || echo "warning: could not install gcc"; }
 	touch $(STAMP)
 
 setup: $(STAMP)
