@@ -27,7 +27,7 @@ from agentd.timing.search import worst_reaction_ticks
 
 def test_spin_and_gcc_are_installed() -> None:
     assert shutil.which("spin"), "SPIN is missing: apt-get install spin (make setup does it)"
-    assert shutil.which("gcc") or shutil.which("cc"), "gcc is missing: apt-get install gcc"
+    assert shutil.which("gcc"), "gcc is missing: apt-get install gcc"
 
 
 def test_paper_largest_safe_planning_is_2() -> None:

@@ -52,7 +52,7 @@ class Verdict:
 
 def tools() -> tuple[str, str]:
     """Paths of spin and gcc, or a TimingError saying how to get them."""
-    spin, gcc = shutil.which("spin"), shutil.which("gcc") or shutil.which("cc")
+    spin, gcc = shutil.which("spin"), shutil.which("gcc")  # spin -a itself preprocesses with gcc
     if spin is None:
         raise TimingError("the SPIN model checker is not installed: `apt-get install spin` "
                           "(Debian package spin; `make setup` installs it)")
