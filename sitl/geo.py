@@ -1,0 +1,61 @@
+"""Local east/north metres <-> WGS-84 latitude/longitude around a mission origin.
+
+A flat-earth (equirectangular) approximation: one metre north is a constant
+angle of latitude, one metre east a constant angle of longitude scaled by the
+cosine of the origin's latitude. Over the few kilometres of a surveillance
+area the error is far below a metre at 10 km and grows with the square of the
+distance, which is why the origin must be near the area (the mission template
+anchors it there). Pure functions; the daemon reuses them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+#: Earth radius used by the approximation (WGS-84 equatorial radius, metres).
+EARTH_RADIUS_M = 6_378_137.0
+
+_DEG_PER_M = 180.0 / (math.pi * EARTH_RADIUS_M)
+
+
+class Origin(Protocol):
+    """Anything with a latitude and longitude in degrees (e.g. ``GeoOrigin``)."""
+
+    @property
+    def lat(self) -> float: ...
+
+    @property
+    def lon(self) -> float: ...
+
+
+def _cos_lat(origin: Origin) -> float:
+    c = math.cos(math.radians(origin.lat))
+    if c < 1e-6:
+        raise ValueError(f"the flat-earth frame is undefined at a pole (origin latitude {origin.lat})")
+    return c
+
+
+def enu_to_geo(origin: Origin, east: float, north: float) -> tuple[float, float]:
+    """Latitude and longitude (degrees) of the point ``east``, ``north`` metres from ``origin``."""
+    lat = origin.lat + north * _DEG_PER_M
+    lon = origin.lon + east * _DEG_PER_M / _cos_lat(origin)
+    return lat, lon
+
+
+def geo_to_enu(origin: Origin, lat: float, lon: float) -> tuple[float, float]:
+    """East and north metres of ``lat``, ``lon`` (degrees) from ``origin``."""
+    dlon = (lon - origin.lon + 180.0) % 360.0 - 180.0  # shortest way round the antimeridian
+    north = (lat - origin.lat) / _DEG_PER_M
+    east = dlon * _cos_lat(origin) / _DEG_PER_M
+    return east, north
+
+
+def to_e7(degrees: float) -> int:
+    """Degrees to the int32 ``degE7`` encoding of MAVLink ``*_INT`` messages."""
+    return int(round(degrees * 1e7))
+
+
+def from_e7(value: int) -> float:
+    """``degE7`` integer back to degrees."""
+    return value / 1e7
