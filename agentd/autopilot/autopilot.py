@@ -104,6 +104,8 @@ class Autopilot:
         self._reached_cbs: list[Callable[[int], None]] = []
         self._telemetry_cbs: list[Callable[[Telemetry], None]] = []
         self._closed = False
+        self._heartbeat = mavlink.MAVLink_heartbeat_message(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
+                                                            0, 0, MAV_STATE_ACTIVE, 3)
         self._counters = {k: 0 for k in ("retries", "timeouts", "nacks", "duplicates", "malformed", "foreign",
                                          "legacy_requests", "callback_errors")}
 
@@ -143,13 +145,17 @@ class Autopilot:
 
     # -- connection -----------------------------------------------------------------------
 
-    async def connect(self, timeout: float) -> None:
-        """Open the link, start our heartbeat and wait for the autopilot's HEARTBEAT."""
+    async def open(self) -> None:
+        """Open the UDP socket and start our 1 Hz HEARTBEAT (``connect`` does this first)."""
         if self._closed:
             raise AutopilotError("the autopilot link is closed")
         if self._link is None:
             self._link = await UdpLink.open(self.endpoint, self._on_datagram)
             self._heartbeat_task = asyncio.create_task(self._heartbeat_loop(), name="mavlink-heartbeat")
+
+    async def connect(self, timeout: float) -> None:
+        """Open the link, start our heartbeat and wait for the autopilot's HEARTBEAT."""
+        await self.open()
         try:
             async with asyncio.timeout(timeout):
                 await self._connected.wait()
@@ -157,6 +163,7 @@ class Autopilot:
             who = f"system {self.target_system}" if self.target_system is not None else "any system"
             raise AutopilotError(f"no HEARTBEAT from {who} component {self.target_component} "
                                  f"within {timeout:g} s on {self.endpoint}") from None
+        self.send(self._heartbeat)  # introduce ourselves now rather than at the next beat
         log.info("autopilot.connected system=%s flavour=%s", self.target_system, self.flavour)
         if self.flavour is Flavour.ARDUPILOT:
             procedures.request_streams(self)
@@ -350,10 +357,8 @@ class Autopilot:
         return self._link.send(self.codec.encode(msg))
 
     async def _heartbeat_loop(self) -> None:
-        hb = mavlink.MAVLink_heartbeat_message(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
-                                               MAV_STATE_ACTIVE, 3)
         while True:
-            self.send(hb)
+            self.send(self._heartbeat)
             await asyncio.sleep(self.heartbeat_period)
 
     def _on_datagram(self, data: bytes, addr: Address) -> None:

@@ -94,7 +94,8 @@ def on_ground(t: Telemetry) -> bool:
 
 
 def _airborne(t: Telemetry) -> bool:
-    return not on_ground(t) and (t.landed is False or (t.alt is not None and t.alt >= 1.0))
+    # Altitude streams faster than EXTENDED_SYS_STATE: a climb shows there first.
+    return t.landed is False or (t.alt is not None and t.alt >= 1.0)
 
 
 def takeoff_altitude(ap: Autopilot) -> float:
