@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 from agentd.errors import PlanningError
 from agentd.model.problem import Problem
@@ -55,8 +55,12 @@ class _Node:
         self.visits = visits
 
 
-def plan(problem: Problem, request: PlanRequest) -> Iterator[Itinerary]:
-    """Yield ever better itineraries for ``request`` (anytime; stop whenever)."""
+def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
+    """Yield ever better itineraries for ``request`` (anytime; stop whenever).
+
+    ``stop`` is asked before every expansion; when it answers True the search
+    ends (the daemon's cut at the Planning budget, from another thread).
+    """
     sit = request.situation
     vid = sit.vehicle
     window_end = request.now + problem.t_w
@@ -97,6 +101,8 @@ def plan(problem: Problem, request: PlanRequest) -> Iterator[Itinerary]:
     heap: list[tuple[float, int, _Node]] = [(0.0, 0, root)]
     expansions = 0
     while heap and expansions < request.max_expansions:
+        if stop is not None and stop():
+            return
         _, _, node = heapq.heappop(heap)
         expansions += 1
         if node.at >= 0:
