@@ -40,6 +40,8 @@ def enu_to_geo(origin: Origin, east: float, north: float) -> tuple[float, float]
     """Latitude and longitude (degrees) of the point ``east``, ``north`` metres from ``origin``."""
     lat = origin.lat + north * _DEG_PER_M
     lon = origin.lon + east * _DEG_PER_M / _cos_lat(origin)
+    if not -180.0 <= lon < 180.0:
+        lon = (lon + 180.0) % 360.0 - 180.0  # across the antimeridian
     return lat, lon
 
 

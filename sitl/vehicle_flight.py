@@ -287,19 +287,21 @@ class Flight:
     def _move(self, target: Point, target_alt: float, dt: float) -> tuple[float, bool]:
         """Fly towards ``target`` at ``target_alt``; climbs straight up first when on the ground."""
         climb = self.config.climb_rate
+        climbed = 0.0
         if self.landed in (Landed.ON_GROUND, Landed.TAKEOFF) and target_alt > self.alt + _EPS:
             self.landed = Landed.TAKEOFF
-            used = min(dt, (target_alt - self.alt) / climb)
-            self.alt = min(target_alt, self.alt + used * climb)
-            if self.alt >= target_alt - _EPS:
-                self.alt, self.landed = target_alt, Landed.IN_AIR
-            return used, False
+            climbed = min(dt, (target_alt - self.alt) / climb)
+            self.alt = min(target_alt, self.alt + climbed * climb)
+            if self.alt < target_alt - _EPS:
+                return climbed, False
+            self.alt = target_alt
+            dt -= climbed
         if self.landed is Landed.TAKEOFF:
             self.landed = Landed.IN_AIR
         dist = distance(self.body.position, target)
         t_h = dist / self.body.speed
         t_v = abs(target_alt - self.alt) / climb
-        used = min(dt, max(t_h, t_v))
+        used = max(0.0, min(dt, max(t_h, t_v)))
         if dist > 0:
             self.heading = self.body.heading_deg(target)
             self.body.fly_towards(target, min(used, t_h))
@@ -308,7 +310,7 @@ class Flight:
         arrived = used >= max(t_h, t_v) - _EPS
         if arrived:
             self.body.position, self.alt = target, target_alt
-        return used, arrived
+        return climbed + used, arrived
 
     def _descend(self, dt: float) -> float:
         """Descend where we are; on touchdown disarm."""
