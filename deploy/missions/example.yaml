@@ -24,7 +24,7 @@ no_fly_zones:
 nfz_margin_m: 15.0
 
 threats:
-  - {id: crowd, polygon: [[420, 60], [560, 60], [560, 200], [420, 200]], penalty: 2.0}
+  - {id: crowd, polygon: [[420, 60], [560, 60], [560, 200], [420, 200]], penalty: 0.005}
 
 vehicles:
   - {id: 1, home: [30, 30]}
@@ -36,7 +36,7 @@ v0: 15.0        # m/s cruise speed
 step_s: 1.0     # one planning step is one second
 t_obs: 2.0      # seconds spent observing a target
 t_w: 120.0      # planning window
-epoch_s: 5.0    # the fleet renegotiates every 5 s
+epoch_s: 2.0    # the fleet renegotiates every 2 s
 beta: 0.8
 
 dsa: {p: 0.3, n_neg: 3, round_timeout_s: 0.2}

@@ -1,0 +1,1 @@
+"""The onboard daemon: beliefs, intentions, scheduler, and the adapters they drive."""

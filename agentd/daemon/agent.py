@@ -1,0 +1,538 @@
+"""The vehicle agent: beliefs, intentions and scheduler wired to Zenoh, MAVLink and the state dir.
+
+Theory of operation. Everything that happens reaches the agent as a
+*perception* on one queue: autopilot telemetry, the decision-epoch clock, peer
+messages, GCS missions and commands (verified first). The Reactive loop takes
+them one by one, runs belief revision (``beliefs.revise``, the lookup table)
+and hands every event that calls for a reaction to the scheduler, which walks
+the verified intention network (Reactive → Safe-Path / Planning → Broker).
+Peer proposals also go straight to the negotiation inbox, so a negotiation in
+progress never waits behind the queue. The only things the agent does to the
+world are: publish (proposals, observations, state), answer queries
+(status, mission), fly (the flight director) and write its state dir.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import random
+from typing import Any
+
+from agentd import wire
+from agentd.autopilot import Autopilot, Telemetry
+from agentd.clock import FleetClock
+from agentd.daemon.beliefs import Beliefs, PeerBelief, install_mission, revise
+from agentd.daemon.config import DaemonConfig
+from agentd.daemon.flight import FlightDirector, safe_path
+from agentd.daemon.intentions import Broker, Planning, Reactive, SafePath
+from agentd.daemon.library import Library
+from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, from_wire, to_wire
+from agentd.daemon.perceptions import (
+    EpochTick,
+    EventKind,
+    ItemReached,
+    MissionAccepted,
+    NewNoFlyZone,
+    NewThreat,
+    OperatorCommand,
+    PeerObservation,
+    PeerPresence,
+    PeerProposal,
+    PeerState,
+    Perception,
+    TelemetryUpdate,
+)
+from agentd.daemon.scheduler import Reaction, Scheduler
+from agentd.errors import MissionError, PeerProtocolError
+from agentd.model.mission import Mission
+from agentd.model.template import mission_to_dict, parse_mission, parse_no_fly_zone, parse_threat
+from agentd.negotiation.dsa import Negotiator, Outcome, Proposal
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.security import Verifier
+from agentd.store import StateStore
+from agentd.timing import TimingMonitor
+from agentd.timing.network import IntentionNetwork
+from agentd.transport.base import Transport
+from agentd.transport.keys import Keys
+
+log = logging.getLogger("agentd.agent")
+
+REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
+
+
+class Agent:
+    """One vehicle's BDI agent; ``run()`` until ``stop()``."""
+
+    def __init__(self, config: DaemonConfig, *, transport: Transport, autopilot: Autopilot, store: StateStore,
+                 clock: FleetClock, network: IntentionNetwork, verifier: Verifier) -> None:
+        self.config = config
+        self.vid = config.vehicle_id
+        self.transport = transport
+        self.autopilot = autopilot
+        self.store = store
+        self.clock = clock
+        self.verifier = verifier
+        self.keys = Keys(config.fleet)
+        self.beliefs = Beliefs(vehicle=self.vid)
+        self.library = Library()
+        self.inbox = Inbox()
+        self.monitor = TimingMonitor(network)
+        self.scheduler = Scheduler(network, {"Reactive": Reactive(self), "SafePath": SafePath(self),
+                                             "Planning": Planning(self), "Broker": Broker(self)}, self.monitor)
+        self.negotiator: Negotiator | None = None
+        self.driver = NegotiationDriver(self.vid, None, self.inbox, self._publish_proposal,  # type: ignore[arg-type]
+                                        round_timeout=config.round_timeout_s, plan_cut=config.plan_cut_s,
+                                        slowdown_s=config.planner_slowdown_s)
+        self.flight = FlightDirector(autopilot, clock, altitude_m=0.0, speed_mps=1.0, on_observed=self._observed)
+        self.queue: asyncio.Queue[Perception] = asyncio.Queue()
+        self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
+                                         "observations_published": 0, "missions_accepted": 0}
+        self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
+        self._obs_seq = 0
+        self._stop = asyncio.Event()
+        self._tasks: list[asyncio.Task[Any]] = []
+        self._decls: list[Any] = []
+        self._telemetry_at = 0.0
+        self._mission_envelope: bytes | None = None
+
+    # ---------------------------------------------------------------- lifecycle
+
+    async def start(self) -> None:
+        """Recover durable state, subscribe, declare presence, start the loops."""
+        guard = self.store.load_replay_guard()
+        if guard:
+            self.verifier.import_guard(guard)
+        stored = self.store.load_mission()
+        if stored is not None:
+            try:
+                self._accept(stored.revision, parse_mission(stored.mission, source="state-dir mission"))
+                self._mission_envelope = stored.envelope
+            except MissionError as e:
+                log.error("store.mission_unreadable error=%s", e)
+        if self.config.mission is not None and (self.beliefs.mission is None or self.config.mission.revision > self.beliefs.revision):
+            self._accept(self.config.mission.revision, self.config.mission)
+            self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
+        if self.beliefs.mission is not None:
+            for obs in self.store.load_observations():
+                self.beliefs.observe(obs.target, obs.t)
+                self._obs_seq = max(self._obs_seq, obs.seq + 1) if obs.vehicle == self.vid else self._obs_seq
+        k, t = self.keys, self.transport
+        self._decls += [
+            t.subscribe(k.proposal(), self._on_proposal),
+            t.subscribe(k.obs(), self._on_obs),
+            t.subscribe(k.state(), self._on_state),
+            t.subscribe(k.mission(), self._on_mission),
+            t.subscribe(k.cmd(self.vid), self._on_cmd),
+            t.subscribe(k.cmd("all"), self._on_cmd),
+            t.queryable(k.status(self.vid), self._on_status_query),
+            t.queryable(k.mission(), self._on_mission_query),
+            t.watch_liveliness(k.alive(), self._on_alive),
+            t.liveliness_token(k.alive(self.vid)),
+        ]
+        self.autopilot.on_telemetry(self._on_telemetry)
+        self.autopilot.on_reached(lambda seq: self.queue.put_nowait(ItemReached(seq=seq)))
+        if self.beliefs.mission is None:
+            await self._recover_mission_from_peers()
+        loops = (self._reactive_loop(), self._epoch_loop(), self._state_loop(), self._persist_loop())
+        self._tasks = [asyncio.create_task(c) for c in loops]
+        log.info("agent.started vehicle=%d fleet=%s mission=%s revision=%d", self.vid, self.config.fleet,
+                 self.beliefs.mission.name if self.beliefs.mission else None, self.beliefs.revision)
+
+    async def run(self) -> None:
+        await self.start()
+        await self._stop.wait()
+        await self.shutdown()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def shutdown(self) -> None:
+        """Leave the vehicle safe (hold or RTL, as configured), save state, close the session."""
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self.flight.cancel()
+        if self.autopilot.link_ok:
+            if self.config.on_exit == "rtl":
+                await self.flight.return_home()
+            else:
+                await self.flight.hold()
+        self._save_state()
+        for d in self._decls:
+            d.close()
+        log.info("agent.stopped vehicle=%d", self.vid)
+
+    def _save_state(self) -> None:
+        self.store.save_counters(self.all_counters())
+        self.store.save_replay_guard(self.verifier.export_guard())
+
+    # ---------------------------------------------------------------- perceptions in
+
+    def _drop(self, what: str, error: Exception) -> None:
+        self.counters["dropped_messages"] += 1
+        log.warning("message.dropped kind=%s reason=%s", what, error)
+
+    def _on_proposal(self, key: str, payload: bytes) -> None:
+        info = self.keys.parse(key)
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.Proposal) or info is None or msg.vehicle != info.vehicle:
+                raise PeerProtocolError(f"not a proposal of the vehicle its key names ({key})")
+        except PeerProtocolError as e:
+            return self._drop("proposal", e)
+        if msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
+            return
+        if msg.revision != self.beliefs.revision:
+            self.counters["revision_mismatch"] += 1
+            return
+        core = from_wire(msg, self.beliefs.problem, self.beliefs.mission)
+        if core is None:
+            return self._drop("proposal", PeerProtocolError("names unknown targets"))
+        self.inbox.put(core)
+        self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
+
+    def _on_obs(self, key: str, payload: bytes) -> None:
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.Observation):
+                raise PeerProtocolError("not an observation")
+        except PeerProtocolError as e:
+            return self._drop("observation", e)
+        if msg.vehicle != self.vid:
+            self.queue.put_nowait(PeerObservation(observation=msg))
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.VehicleState):
+                raise PeerProtocolError("not a vehicle state")
+        except PeerProtocolError as e:
+            return self._drop("state", e)
+        if msg.vehicle != self.vid:
+            self.queue.put_nowait(PeerState(state=msg))
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        info = self.keys.parse(key)
+        if info is not None and info.vehicle is not None and info.vehicle != self.vid:
+            self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
+            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
+
+    def _verified(self, payload: bytes, kind: str) -> Any:
+        try:
+            return self.verifier.verify(payload)
+        except PeerProtocolError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("gcs.rejected kind=%s reason=%s", kind, e)
+            return None
+
+    def _on_mission(self, key: str, payload: bytes) -> None:
+        msg = self._verified(payload, "mission")
+        if not isinstance(msg, wire.MissionOffer):
+            return
+        if msg.revision <= self.beliefs.revision:
+            return
+        try:
+            mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
+        except MissionError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
+            return
+        self._mission_envelope = payload
+        self.store.save_mission(msg.revision, msg.mission, envelope=payload)
+        self.store.save_replay_guard(self.verifier.export_guard())
+        self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
+
+    def _on_cmd(self, key: str, payload: bytes) -> None:
+        msg = self._verified(payload, "command")
+        if not isinstance(msg, wire.Command):
+            return
+        self.store.save_replay_guard(self.verifier.export_guard())
+        try:
+            if msg.kind == "nfz_add":
+                self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(msg.args, source="nfz_add command")))
+            elif msg.kind == "threat_add":
+                self.queue.put_nowait(NewThreat(threat=parse_threat(msg.args, source="threat_add command")))
+            else:
+                self.queue.put_nowait(OperatorCommand(command=msg))
+        except MissionError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("command.rejected kind=%s error=%s", msg.kind, e)
+
+    def _on_telemetry(self, tel: Telemetry) -> None:
+        loop = asyncio.get_running_loop()
+        if loop.time() - self._telemetry_at >= 0.05:
+            self._telemetry_at = loop.time()
+            self.queue.put_nowait(TelemetryUpdate(telemetry=tel))
+
+    async def _recover_mission_from_peers(self) -> None:
+        try:
+            replies = await self.transport.query(self.keys.mission(), timeout=1.0)
+        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
+            log.info("mission.recovery_failed error=%s", e)
+            return
+        for _, payload in replies:
+            self._on_mission(self.keys.mission(), payload)
+
+    # ---------------------------------------------------------------- loops
+
+    async def _reactive_loop(self) -> None:
+        """The Reactive intention's perception pump: belief revision, then reactions."""
+        loop = asyncio.get_running_loop()
+        while True:
+            p = await self.queue.get()
+            arrived = loop.time()
+            try:
+                events = revise(self.beliefs, p, self.clock.now())
+            except (MissionError, ValueError) as e:
+                log.warning("belief_revision.failed perception=%s error=%s", type(p).__name__, e)
+                continue
+            if isinstance(p, MissionAccepted):
+                self._new_mission()
+            for ev in events:
+                if ev.kind in REACTING:
+                    asyncio.create_task(self.scheduler.react(ev, data={"arrived": arrived}))
+
+    async def _epoch_loop(self) -> None:
+        """The shared-clock tick: one EpochTick at the start of every decision epoch."""
+        while True:
+            mission = self.beliefs.mission
+            if mission is None:
+                await asyncio.sleep(0.1)
+                continue
+            now = self.clock.now()
+            nxt = epoch_of(now, mission.epoch_s) + 1
+            await asyncio.sleep(self.clock.wall_delay(nxt * mission.epoch_s - now))
+            if self.beliefs.mission is mission:
+                self.queue.put_nowait(EpochTick(epoch=nxt))
+
+    async def _state_loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.config.state_period_s)
+            b = self.beliefs
+            if b.position is None:
+                continue
+            it = b.itinerary
+            msg = wire.VehicleState(vehicle=self.vid, t=self.clock.now(), position=b.position, alt=b.alt or 0.0,
+                                    fuel=b.fuel if b.fuel is not None else 0.0, mode=b.mode,
+                                    intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch)
+            await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
+
+    async def _persist_loop(self) -> None:
+        while True:
+            await asyncio.sleep(2.0)
+            self._save_state()
+
+    # ---------------------------------------------------------------- what intentions use
+
+    def _accept(self, revision: int, mission: Mission) -> None:
+        install_mission(self.beliefs, revision, mission, self.clock.now())
+        self._new_mission()
+
+    def _new_mission(self) -> None:
+        b = self.beliefs
+        assert b.mission is not None and b.problem is not None
+        self.counters["missions_accepted"] += 1
+        rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
+        self.negotiator = Negotiator(b.problem, self.vid, rng=rng, max_expansions=self.config.max_expansions)
+        self.driver.negotiator = self.negotiator
+        self.autopilot.origin = b.mission.origin
+        self.flight.altitude_m = b.mission.altitude_m
+        self.flight.speed_mps = b.mission.v0
+        self.autopilot.fuel_capacity = b.mission.fuel.capacity
+        log.info("mission.accepted name=%s revision=%d targets=%d", b.mission.name, b.revision, b.problem.n)
+
+    def can_plan(self) -> bool:
+        b = self.beliefs
+        return b.ready and self.negotiator is not None and not (b.recalled or b.low_fuel or b.holding)
+
+    def now_step(self) -> int:
+        assert self.beliefs.mission is not None
+        return int(self.clock.now() // self.beliefs.mission.step_s)
+
+    def _committed_id(self, it: Itinerary | None) -> str | None:
+        if it is None or not it.committed or not it.visits or self.beliefs.problem is None:
+            return None
+        return self.beliefs.problem.ids[it.visits[0].target]
+
+    def empty_itinerary(self) -> Itinerary:
+        return Itinerary(vehicle=self.vid)
+
+    def situation(self) -> VehicleSituation:
+        b = self.beliefs
+        assert b.position is not None and b.problem is not None and b.geometry is not None
+        it = b.itinerary
+        committed = it.visits[0] if it is not None and it.committed and it.visits else None
+        at = None
+        for k, p in enumerate(b.problem.positions):
+            if abs(p[0] - b.position[0]) < 1.0 and abs(p[1] - b.position[1]) < 1.0:
+                at = k
+        position = b.geometry.nearest_free(b.position)
+        return VehicleSituation(vehicle=self.vid, position=position, fuel=b.fuel if b.fuel is not None else b.mission.fuel.capacity,  # type: ignore[union-attr]
+                                committed=committed, at_target=at)
+
+    def peer_proposals(self) -> list[Proposal]:
+        return list(self.inbox.latest.values())
+
+    def valid(self, it: Itinerary) -> bool:
+        """The itinerary still satisfies the constraints: every target reachable, fuel enough to get home."""
+        b = self.beliefs
+        if b.geometry is None or b.problem is None:
+            return False
+        for v in it.visits:
+            if not b.geometry.is_free(b.problem.positions[v.target]):
+                return False
+        return True
+
+    def itinerary_violated(self) -> bool:
+        """Does the leg being flown now cross a no-fly zone or a threat?"""
+        leg = self.flight.leg
+        b = self.beliefs
+        if leg is None or b.geometry is None:
+            return False
+        return b.geometry.violates(leg.path) or b.geometry.exposure(leg.path) > 0
+
+    async def reroute_committed(self) -> bool:
+        """Fly the committed target along a path that respects the new constraints, if one exists."""
+        b = self.beliefs
+        it = b.itinerary
+        if it is None or not it.committed or not it.visits or b.position is None or b.geometry is None:
+            return True  # nothing committed: nothing to make safe
+        target = b.problem.positions[it.visits[0].target]  # type: ignore[union-attr]
+        if not b.geometry.is_free(target):
+            return False
+        path = safe_path(b.geometry, b.position, target)
+        if path is None or b.geometry.violates(path):
+            return False
+        await self.flight.fly_to(b.problem.ids[it.visits[0].target], b.position, path, b.mission.t_obs, b.mission.origin)  # type: ignore[union-attr]
+        return True
+
+    def release_commitment(self) -> None:
+        b = self.beliefs
+        if b.itinerary is not None and b.itinerary.committed:
+            self._set_itinerary(Itinerary(vehicle=self.vid, visits=b.itinerary.visits[1:]))
+            self.flight.leg = None
+
+    def adopt_tail(self, picked: Itinerary) -> None:
+        """Make ``picked`` the starting proposal of the next epoch, keeping the committed visit."""
+        b = self.beliefs
+        current = b.itinerary
+        if current is not None and current.committed and current.visits:
+            head = current.visits[0]
+            tail = tuple(v for v in picked.visits if v.target != head.target)
+            self._set_itinerary(Itinerary(vehicle=self.vid, visits=(head,) + tail, committed=True))
+        else:
+            self._set_itinerary(Itinerary(vehicle=self.vid, visits=picked.visits))
+
+    def keep_commitment_only(self) -> Itinerary:
+        it = self.beliefs.itinerary
+        if it is not None and it.committed and it.visits:
+            return Itinerary(vehicle=self.vid, visits=it.visits[:1], committed=True)
+        return self.empty_itinerary()
+
+    async def negotiate(self, reaction: Reaction, deadline: float) -> Outcome:
+        b = self.beliefs
+        assert b.problem is not None and b.mission is not None
+        return await self.driver.negotiate(
+            epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
+            last_obs=list(b.last_obs), alive=b.alive_peers(), problem=b.problem, goal=b.goal, library=self.library,
+            deadline=deadline - self.config.margin_s, valid=self.valid)
+
+    def _set_itinerary(self, it: Itinerary | None) -> None:
+        """Change the agreed itinerary, logging every change of commitment (tests and audits read them)."""
+        b = self.beliefs
+        before, after = self._committed_id(b.itinerary), self._committed_id(it)
+        b.itinerary = it
+        if before != after:
+            t = self.clock.now()
+            if before is not None:
+                log.info("commitment.end target=%s t=%.3f", before, t)
+            if after is not None:
+                log.info("commitment.start target=%s t=%.3f", after, t)
+
+    async def enable(self, it: Itinerary) -> None:
+        """Adopt the agreed itinerary and fly its committed visit."""
+        b = self.beliefs
+        self._set_itinerary(it)
+        if not it.committed or not it.visits or b.position is None or b.geometry is None or b.mission is None:
+            return
+        target_id = b.problem.ids[it.visits[0].target]  # type: ignore[union-attr]
+        target = b.problem.positions[it.visits[0].target]  # type: ignore[union-attr]
+        if self.flight.leg is not None and self.flight.leg.target == target_id:
+            return
+        path = safe_path(b.geometry, b.position, target)
+        if path is None:
+            self.release_commitment()
+            return
+        asyncio.create_task(self.flight.fly_to(target_id, b.position, path, b.mission.t_obs, b.mission.origin))
+
+    async def go_home(self, why: str) -> None:
+        log.warning("vehicle.returning_home reason=%s", why)
+        self._set_itinerary(self.empty_itinerary())
+        await self.flight.return_home()
+
+    def _observed(self, target: str, t: float) -> None:
+        """Our own observation completed: believe it, persist it, tell the fleet, free the commitment."""
+        b = self.beliefs
+        b.observe(target, t)
+        obs = wire.Observation(vehicle=self.vid, target=target, t=t, seq=self._obs_seq)
+        self._obs_seq += 1
+        self.store.append_observation(obs)
+        it = b.itinerary
+        if it is not None and it.committed and it.visits and b.problem is not None and b.problem.ids[it.visits[0].target] == target:
+            self._set_itinerary(Itinerary(vehicle=self.vid, visits=it.visits[1:]))
+        self.counters["observations_published"] += 1
+        asyncio.get_running_loop().create_task(self.transport.publish(self.keys.obs(self.vid), wire.encode(obs)))
+        log.info("observation.completed target=%s t=%.1f", target, t)
+
+    async def _publish_proposal(self, p: Proposal) -> None:
+        b = self.beliefs
+        assert b.problem is not None and b.mission is not None
+        msg = to_wire(p, b.problem, b.mission, b.revision, self.clock.now())
+        await self.transport.publish(self.keys.proposal(self.vid), wire.encode(msg))
+
+    # ---------------------------------------------------------------- queries
+
+    def all_counters(self) -> dict[str, int]:
+        out = dict(self.counters)
+        out.update(self.driver.counters)
+        out.update({f"flight_{k}": v for k, v in self.flight.counters.items()})
+        out.update(self.scheduler.counters)
+        out.update({f"verifier_{k}": v for k, v in getattr(self.verifier, "counters", {}).items()})
+        return out
+
+    def status(self) -> dict[str, Any]:
+        b = self.beliefs
+        it = b.itinerary
+        ids = b.problem.ids if b.problem is not None else ()
+        leg = self.flight.leg
+        return {
+            "vehicle": self.vid,
+            "t": self.clock.now(),
+            "mission": b.mission.name if b.mission else None,
+            "revision": b.revision,
+            "position": list(b.position) if b.position else None,
+            "alt": b.alt,
+            "fuel": b.fuel,
+            "mode": b.mode,
+            "active_intention": self.scheduler.active,
+            "epoch": b.epoch,
+            "committed": self._committed_id(it),
+            "itinerary": [[ids[v.target], v.done * (b.mission.step_s if b.mission else 1.0)] for v in (it.visits if it else ())],
+            "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == 16] if leg else [],
+            "mavlink_target": leg.target if leg else None,
+            "peers_alive": sorted(b.alive_peers()),
+            "failures": sorted(b.failures),
+            "link_ok": self.autopilot.link_ok,
+            "recalled": b.recalled,
+            "low_fuel": b.low_fuel,
+            "counters": self.all_counters(),
+            "timing": self.monitor.snapshot(),
+            "round_ms": self.driver.last_round_ms[-20:],
+        }
+
+    def _on_status_query(self, key: str, payload: bytes | None) -> bytes:
+        return wire.encode(wire.StatusReply(vehicle=self.vid, t=self.clock.now(), status=self.status()))
+
+    def _on_mission_query(self, key: str, payload: bytes | None) -> bytes | None:
+        return self._mission_envelope

@@ -1,0 +1,226 @@
+"""The agent's beliefs (Table 3-1) and the belief-revision lookup table (section 3.3).
+
+``Beliefs`` is the one store of what the vehicle believes. ``revise`` is the
+paper's belief revision function: a static table from the *kind* of a
+perception to the function that updates the beliefs and returns the events
+(Table 4-2) the change raises. Nothing here does I/O; the Reactive intention
+calls ``revise`` and spawns the intentions the events ask for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+from agentd.model.geometry import Geometry
+from agentd.model.mission import Goal, GoalConfig, Mission, Point
+from agentd.model.problem import Problem
+from agentd.planning.itinerary import Itinerary
+from agentd.daemon.perceptions import (
+    EpochTick,
+    Event,
+    EventKind,
+    ItemReached,
+    MissionAccepted,
+    NewNoFlyZone,
+    NewThreat,
+    OperatorCommand,
+    PeerObservation,
+    PeerPresence,
+    PeerProposal,
+    PeerState,
+    Perception,
+    TelemetryUpdate,
+)
+from agentd.wire import Observation, Proposal, VehicleState
+
+
+@dataclass
+class PeerBelief:
+    """D_LAST: the last data each other vehicle sent."""
+
+    alive: bool = False
+    proposal: Proposal | None = None
+    state: VehicleState | None = None
+
+
+@dataclass
+class Beliefs:
+    """Table 3-1, plus the shared idleness picture and the agreed itinerary."""
+
+    vehicle: int
+    mission: Mission | None = None  # W, W_NFZ, W_TH, T, t_OBS, v0, f_min, P_E, C_E, x_HOME
+    revision: int = 0
+    geometry: Geometry | None = None
+    problem: Problem | None = None
+    position: Point | None = None  # x_i(t), metres east/north
+    alt: float | None = None
+    fuel: float | None = None  # f_i
+    failures: set[str] = field(default_factory=set)  # F(t)
+    peers: dict[int, PeerBelief] = field(default_factory=dict)
+    last_obs: list[int] = field(default_factory=list)  # per target index, step of last observation
+    itinerary: Itinerary | None = None  # the agreed itinerary being flown
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    recalled: bool = False  # GCS asked this vehicle home
+    holding: bool = False  # GCS asked this vehicle to hold
+    low_fuel: bool = False
+    mode: str = "UNKNOWN"
+    epoch: int = -1
+    mission_start: float = 0.0  # mission time at which the current mission was accepted
+
+    @property
+    def ready(self) -> bool:
+        return self.problem is not None and self.position is not None
+
+    def alive_peers(self) -> frozenset[int]:
+        return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle)
+
+    def fuel_threshold(self) -> float:
+        """f_min plus the reserve to fly home from here."""
+        assert self.mission is not None and self.geometry is not None and self.position is not None
+        fuel = self.mission.fuel
+        home = self.mission.home(self.vehicle)
+        return fuel.f_min + fuel.burn_per_m * self.geometry.distance(self.position, home)
+
+    def observe(self, target: str, t: float) -> bool:
+        """Record an observation (any vehicle's) completed at mission time ``t``; True if it is news."""
+        if self.problem is None or self.mission is None or target not in self.problem.index:
+            return False
+        k = self.problem.index[target]
+        step = int(math.floor(t / self.mission.step_s + 1e-9))
+        if step > self.last_obs[k]:
+            self.last_obs[k] = step
+            return True
+        return False
+
+
+def install_mission(b: Beliefs, revision: int, mission: Mission, now: float) -> None:
+    """Adopt a mission template: geometry, problem, a fresh idleness picture, its goal."""
+    geometry = Geometry.from_mission(mission)
+    b.mission, b.revision, b.geometry = mission, revision, geometry
+    b.problem = Problem(mission, geometry)
+    start = int(math.floor(now / mission.step_s))
+    b.last_obs = [start] * b.problem.n
+    b.mission_start = now
+    b.goal = mission.goal
+    b.itinerary = None
+
+
+def _rebuild(b: Beliefs, mission: Mission, geometry: Geometry) -> None:
+    last = list(b.last_obs)
+    b.mission, b.geometry = mission, geometry
+    b.problem = Problem(mission, geometry)
+    b.last_obs = last
+
+
+# --- the lookup table: one small function per perception kind ---------------------------
+
+def _telemetry(b: Beliefs, p: TelemetryUpdate, t: float) -> list[Event]:
+    tel = p.telemetry
+    if tel.east is not None and tel.north is not None:
+        b.position = (tel.east, tel.north)
+    b.alt = tel.alt
+    b.mode = tel.mode
+    events: list[Event] = []
+    if tel.gps_ok is False:
+        b.failures.add("gps")
+    else:
+        b.failures.discard("gps")
+    if tel.fuel is not None:
+        b.fuel = tel.fuel
+        if b.mission is not None and b.position is not None and b.mission.fuel.burn_per_m > 0:
+            low = tel.fuel < b.fuel_threshold()
+            if low != b.low_fuel:
+                b.low_fuel = low
+                events.append(Event(kind=EventKind.FUEL_LEVEL, t=t, detail="low" if low else "ok"))
+    return events
+
+
+def _reached(b: Beliefs, p: ItemReached, t: float) -> list[Event]:
+    return []  # the flight director turns reached items into observations
+
+
+def _mission(b: Beliefs, p: MissionAccepted, t: float) -> list[Event]:
+    install_mission(b, p.revision, p.mission, t)
+    return [Event(kind=EventKind.COMMAND, t=t, detail=f"mission revision {p.revision}")]
+
+
+def _command(b: Beliefs, p: OperatorCommand, t: float) -> list[Event]:
+    c = p.command
+    if c.kind == "rtl":
+        b.recalled, b.holding = True, False
+    elif c.kind == "hold":
+        b.holding = True
+    elif c.kind == "resume":
+        b.recalled = b.holding = False
+    elif c.kind == "goal":
+        kind = Goal(str(c.args.get("kind", "min_eci")))
+        b.goal = GoalConfig(kind=kind, w_eci=float(c.args.get("w_eci", 1.0)), w_time=float(c.args.get("w_time", 0.0)),
+                            w_threat=float(c.args.get("w_threat", 0.0)))
+    return [Event(kind=EventKind.COMMAND, t=t, detail=c.kind)]
+
+
+def _nfz(b: Beliefs, p: NewNoFlyZone, t: float) -> list[Event]:
+    assert b.mission is not None and b.geometry is not None
+    mission = replace(b.mission, no_fly_zones=b.mission.no_fly_zones + (p.zone,))
+    _rebuild(b, mission, b.geometry.with_no_fly_zone(p.zone))
+    return [Event(kind=EventKind.NO_FLY_ZONE, t=t, detail=p.zone.id)]
+
+
+def _threat(b: Beliefs, p: NewThreat, t: float) -> list[Event]:
+    assert b.mission is not None and b.geometry is not None
+    mission = replace(b.mission, threats=b.mission.threats + (p.threat,))
+    _rebuild(b, mission, b.geometry.with_threat(p.threat))
+    return [Event(kind=EventKind.THREAT, t=t, detail=p.threat.id)]
+
+
+def _peer_proposal(b: Beliefs, p: PeerProposal, t: float) -> list[Event]:
+    peer = b.peers.setdefault(p.proposal.vehicle, PeerBelief())
+    peer.proposal = p.proposal
+    return [Event(kind=EventKind.VEHICLES_MESSAGE, t=t, detail="proposal")]
+
+
+def _peer_obs(b: Beliefs, p: PeerObservation, t: float) -> list[Event]:
+    b.observe(p.observation.target, p.observation.t)
+    return [Event(kind=EventKind.VEHICLES_MESSAGE, t=t, detail="observation")]
+
+
+def _peer_state(b: Beliefs, p: PeerState, t: float) -> list[Event]:
+    b.peers.setdefault(p.state.vehicle, PeerBelief()).state = p.state
+    return []
+
+
+def _presence(b: Beliefs, p: PeerPresence, t: float) -> list[Event]:
+    b.peers.setdefault(p.vehicle, PeerBelief()).alive = p.alive
+    return [Event(kind=EventKind.VEHICLES_MESSAGE, t=t, detail=f"vehicle {p.vehicle} {'up' if p.alive else 'down'}")]
+
+
+def _epoch(b: Beliefs, p: EpochTick, t: float) -> list[Event]:
+    b.epoch = p.epoch
+    return [Event(kind=EventKind.EPOCH, t=t, detail=str(p.epoch))]
+
+
+REVISION_TABLE: dict[type, Callable[[Beliefs, object, float], list[Event]]] = {
+    TelemetryUpdate: _telemetry,  # type: ignore[dict-item]
+    ItemReached: _reached,  # type: ignore[dict-item]
+    MissionAccepted: _mission,  # type: ignore[dict-item]
+    OperatorCommand: _command,  # type: ignore[dict-item]
+    NewNoFlyZone: _nfz,  # type: ignore[dict-item]
+    NewThreat: _threat,  # type: ignore[dict-item]
+    PeerProposal: _peer_proposal,  # type: ignore[dict-item]
+    PeerObservation: _peer_obs,  # type: ignore[dict-item]
+    PeerState: _peer_state,  # type: ignore[dict-item]
+    PeerPresence: _presence,  # type: ignore[dict-item]
+    EpochTick: _epoch,  # type: ignore[dict-item]
+}
+
+
+def revise(b: Beliefs, perception: Perception, t: float) -> list[Event]:
+    """brf(Bel, ρ): update the beliefs from one perception; return the events it raises."""
+    handler = REVISION_TABLE.get(type(perception))
+    if handler is None:
+        raise TypeError(f"no belief revision rule for {type(perception).__name__}")
+    if b.mission is None and not isinstance(perception, (MissionAccepted, TelemetryUpdate, PeerPresence, PeerState, EpochTick, PeerProposal)):
+        return []  # nothing to revise against before a mission is known
+    return handler(b, perception, t)

@@ -1,0 +1,149 @@
+"""Drives the pure DSA ``Negotiator`` over the network for one decision epoch.
+
+The driver is the only place where negotiation meets time and I/O: it
+publishes each round's proposal, waits for the live peers' proposals of the
+same (epoch, round) until they are all in or the round's time is up, runs each
+``Plan`` request through the off-loop anytime planner with a cut, lets the
+Broker pick from the candidates, and feeds everything back to the negotiator.
+Proposals of other rounds are kept (a late one still refreshes what we know
+of that peer); proposals for another mission revision are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from typing import Awaitable, Callable
+
+from agentd.daemon.library import Library, run_planner
+from agentd.model.mission import Mission
+from agentd.model.problem import Problem
+from agentd.negotiation.dsa import Done, Negotiator, Outcome, Plan, Proposal, Send
+from agentd.planning.broker import choose
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd import wire
+
+log = logging.getLogger("agentd.negotiation")
+
+
+def to_wire(p: Proposal, problem: Problem, mission: Mission, revision: int, sent_at: float) -> wire.Proposal:
+    """A core proposal (indices, steps) as the wire message (target ids, mission seconds)."""
+    it = p.itinerary
+    return wire.Proposal(
+        vehicle=p.vehicle, epoch=p.epoch, round=p.round, revision=revision,
+        committed=problem.ids[it.visits[0].target] if it.committed and it.visits else None,
+        itinerary=tuple(wire.Visit(target=problem.ids[v.target], eta=v.done * mission.step_s) for v in it.visits),
+        utility=float(it.utility), sent_at=sent_at)
+
+
+def from_wire(m: wire.Proposal, problem: Problem, mission: Mission) -> Proposal | None:
+    """The wire proposal in core terms; None when it names targets this mission does not have."""
+    visits = []
+    for v in m.itinerary:
+        k = problem.index.get(v.target)
+        if k is None:
+            return None
+        done = int(round(v.eta / mission.step_s))
+        visits.append(Visit(target=k, arrive=max(0, done - problem.t_obs), done=done))
+    committed = m.committed is not None and bool(visits) and problem.ids[visits[0].target] == m.committed
+    return Proposal(vehicle=m.vehicle, epoch=m.epoch, round=m.round,
+                    itinerary=Itinerary(vehicle=m.vehicle, visits=tuple(visits), committed=committed, utility=m.utility))
+
+
+class Inbox:
+    """Proposals heard from peers, by (epoch, round), with a wake-up for waiters."""
+
+    def __init__(self) -> None:
+        self._by_round: dict[tuple[int, int], dict[int, Proposal]] = {}
+        self._changed = asyncio.Event()
+        self.latest: dict[int, Proposal] = {}
+
+    def put(self, p: Proposal) -> None:
+        self._by_round.setdefault((p.epoch, p.round), {})[p.vehicle] = p
+        self.latest[p.vehicle] = p
+        self._changed.set()
+
+    def take(self, epoch: int, rnd: int) -> list[Proposal]:
+        return list(self._by_round.get((epoch, rnd), {}).values())
+
+    def forget_before(self, epoch: int) -> None:
+        for key in [k for k in self._by_round if k[0] < epoch]:
+            del self._by_round[key]
+
+    async def wait_round(self, epoch: int, rnd: int, expected: frozenset[int], until: float) -> list[Proposal]:
+        """Wait (loop time ``until`` at most) for every expected peer's proposal of (epoch, round)."""
+        loop = asyncio.get_running_loop()
+        while True:
+            have = self._by_round.get((epoch, rnd), {})
+            if expected <= set(have) or loop.time() >= until:
+                return self.take(epoch, rnd) + [p for v, p in self.latest.items() if v not in have]
+            self._changed.clear()
+            try:
+                async with asyncio.timeout_at(until):
+                    await self._changed.wait()
+            except TimeoutError:
+                pass
+
+
+class NegotiationDriver:
+    """One vehicle's negotiation runs, epoch after epoch."""
+
+    def __init__(self, vehicle: int, negotiator: Negotiator, inbox: Inbox,
+                 publish: Callable[[Proposal], Awaitable[None]], *, round_timeout: float,
+                 plan_cut: float, slowdown_s: float = 0.0) -> None:
+        self.vehicle = vehicle
+        self.negotiator = negotiator
+        self.inbox = inbox
+        self.publish = publish
+        self.round_timeout = round_timeout
+        self.plan_cut = plan_cut
+        self.slowdown_s = slowdown_s
+        self.counters = {"epochs": 0, "rounds": 0, "rounds_timed_out": 0, "planner_calls": 0, "planner_cuts": 0,
+                         "incomplete": 0, "cut_negotiations": 0}
+        self.last_round_ms: list[float] = []
+
+    async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
+                        last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
+                        deadline: float, valid: Callable[[Itinerary], bool]) -> Outcome:
+        """One epoch: N_neg rounds and the commit round, all before ``deadline`` (loop time)."""
+        loop = asyncio.get_running_loop()
+        self.counters["epochs"] += 1
+        self.inbox.forget_before(epoch - 1)
+        action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs)
+        exchanges = self.negotiator.n_neg + 1
+        while True:
+            if isinstance(action, Send):
+                started = loop.time()
+                await self.publish(action.proposal)
+                left = exchanges - action.proposal.round + 1
+                until = min(started + self.round_timeout, started + max(0.0, deadline - started) / max(1, left))
+                got = await self.inbox.wait_round(epoch, action.proposal.round, alive, until)
+                heard = {p.vehicle for p in got if p.epoch == epoch and p.round == action.proposal.round}
+                self.counters["rounds"] += 1
+                if not alive <= heard:
+                    self.counters["rounds_timed_out"] += 1
+                self.last_round_ms.append((loop.time() - started) * 1000.0)
+                del self.last_round_ms[:-200]
+                action = self.negotiator.on_proposals(got, alive=alive)
+            elif isinstance(action, Plan):
+                rounds_left = exchanges - self.negotiator.round + 1
+                share = max(0.0, deadline - loop.time()) / max(1, rounds_left)
+                cut_at = loop.time() + min(self.plan_cut, share / 2)
+                run = await run_planner(problem, action.request, cut_at, slowdown_s=self.slowdown_s)
+                self.counters["planner_calls"] += 1
+                self.counters["planner_cuts"] += int(run.cut)
+                if run.candidates:
+                    library.fill(run.candidates)
+                picked = choose(run.candidates, goal, valid) or Itinerary(
+                    vehicle=self.vehicle, visits=(situation.committed,) if situation.committed else (),
+                    committed=situation.committed is not None)
+                action = self.negotiator.on_plan(picked)
+            elif isinstance(action, Done):
+                self.counters["incomplete"] += int(not action.outcome.complete)
+                return action.outcome
+
+
+def epoch_of(mission_time: float, epoch_s: float) -> int:
+    """Decision epochs are numbered from mission time 0 on the shared clock."""
+    return int(math.floor(mission_time / epoch_s + 1e-9))

@@ -1,0 +1,173 @@
+"""Launch a fleet on localhost: N ``sitl`` vehicles and N ``agentd`` daemons, real processes.
+
+Used by ``make demo``, the multi-process fleet tests and the benchmarks. Every
+process gets the same clock epoch and speedup; daemon ``i`` listens for Zenoh
+peers on ``tcp/127.0.0.1:<zenoh_base + i>`` and connects to all the others
+(peer to peer, multicast scouting off, no router). MAVLink ports are the
+PX4-style defaults derived from the id. Logs go to ``workdir/logs``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+def free_port_base(count: int, start: int = 17400, stop: int = 30000) -> int:
+    """A base port such that base+1..base+count are free TCP ports on 127.0.0.1."""
+    for base in range(start, stop, count + 7):
+        ok = True
+        for i in range(1, count + 1):
+            with socket.socket() as s:
+                try:
+                    s.bind(("127.0.0.1", base + i))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no free port range for the fleet's Zenoh endpoints")
+
+
+def udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+            return True
+        except OSError:
+            return False
+
+
+def free_vehicle_ids(count: int, first: int = 1) -> list[int]:
+    """``count`` consecutive vehicle ids whose default MAVLink ports (14540+N, 14580+N) are free."""
+    for start in range(first, 200):
+        ids = list(range(start, start + count))
+        if all(udp_free(14540 + i) and udp_free(14580 + i) for i in ids):
+            return ids
+    raise RuntimeError("no free MAVLink ports for the fleet")
+
+
+@dataclass
+class Fleet:
+    """A running localhost fleet; use as a context manager so every process is stopped."""
+
+    mission: Path
+    workdir: Path
+    vehicles: list[int]
+    speedup: float = 5.0
+    fleet: str = "demo"
+    clock_epoch: float = field(default_factory=time.time)
+    zenoh_base: int = 0
+    agentd_args: dict[int, list[str]] = field(default_factory=dict)
+    common_agentd_args: list[str] = field(default_factory=list)
+    sitl_args: list[str] = field(default_factory=list)
+    trusted_keys: Path | None = None
+    sitl: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
+    agents: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        (self.workdir / "logs").mkdir(exist_ok=True)
+        if not self.zenoh_base:
+            self.zenoh_base = free_port_base(max(self.vehicles) + 1)
+
+    def endpoint(self, vid: int) -> str:
+        return f"tcp/127.0.0.1:{self.zenoh_base + vid}"
+
+    def state_dir(self, vid: int) -> Path:
+        return self.workdir / f"state-{vid}"
+
+    def _spawn(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        log = open(self.workdir / "logs" / f"{name}.log", "ab")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True)
+
+    def start_sitl(self, vid: int) -> None:
+        argv = [sys.executable, "-m", "sitl.cli", "--id", str(vid), "--mission", str(self.mission),
+                "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch), *self.sitl_args]
+        self.sitl[vid] = self._spawn(f"sitl-{vid}", argv)
+
+    def start_agent(self, vid: int) -> None:
+        peers = [a for v in self.vehicles if v != vid for a in ("--connect", self.endpoint(v))]
+        argv = [sys.executable, "-m", "agentd.cli", "--id", str(vid), "--fleet", self.fleet,
+                "--mission", str(self.mission), "--state-dir", str(self.state_dir(vid)),
+                "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch),
+                "--listen", self.endpoint(vid), *peers, *self.common_agentd_args, *self.agentd_args.get(vid, [])]
+        if self.trusted_keys is not None:
+            argv += ["--trusted-keys", str(self.trusted_keys)]
+        self.agents[vid] = self._spawn(f"agentd-{vid}", argv)
+
+    def start(self) -> "Fleet":
+        for vid in self.vehicles:
+            self.start_sitl(vid)
+        for vid in self.vehicles:
+            self.start_agent(vid)
+        return self
+
+    def mission_time(self) -> float:
+        return (time.time() - self.clock_epoch) * self.speedup
+
+    @staticmethod
+    def _terminate(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(2.0)
+        return proc.returncode
+
+    def stop_agent(self, vid: int, *, kill: bool = False) -> int | None:
+        proc = self.agents.pop(vid)
+        if kill:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5.0)
+            return proc.returncode
+        return self._terminate(proc)
+
+    def stop(self) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        for vid in list(self.agents):
+            codes[f"agentd-{vid}"] = self.stop_agent(vid)
+        for vid, proc in list(self.sitl.items()):
+            codes[f"sitl-{vid}"] = self._terminate(proc)
+        self.sitl.clear()
+        return codes
+
+    def __enter__(self) -> "Fleet":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def log(self, name: str) -> str:
+        path = self.workdir / "logs" / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+
+async def query_status(fleet: "Fleet", *, timeout: float = 1.0) -> dict[int, dict]:  # type: ignore[type-arg]
+    """Ask every daemon of ``fleet`` for its status over Zenoh (a client-side peer session)."""
+    from agentd import wire
+    from agentd.transport.keys import Keys
+    from agentd.transport.zenoh_transport import ZenohTransport, make_config
+
+    cfg = make_config(listen=["tcp/127.0.0.1:0"], connect=[fleet.endpoint(v) for v in fleet.vehicles])
+    transport = await ZenohTransport.open(cfg)
+    try:
+        replies = await transport.query(Keys(fleet.fleet).status(), timeout=timeout)
+    finally:
+        await transport.close()
+    out: dict[int, dict] = {}  # type: ignore[type-arg]
+    for _, payload in replies:
+        msg = wire.decode(payload)
+        if isinstance(msg, wire.StatusReply):
+            out[msg.vehicle] = msg.status
+    return out
