@@ -22,30 +22,21 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agentd.autopilot.codec import (
-    MAV_COMP_ID_AUTOPILOT1,
-    MAV_COMP_ID_ONBOARD_COMPUTER,
-    Codec,
-    action_to_message,
-    item_from_message,
-)
-from agentd.autopilot.command_client import CommandTransaction, Cmd
+from agentd.autopilot import inbound, procedures
+from agentd.autopilot.codec import MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_COMPUTER, Codec, action_to_message
+from agentd.autopilot.command_client import Cmd, CommandTransaction
 from agentd.autopilot.errors import AutopilotError, CommandError, MissionTransferError
+from agentd.autopilot.inbound import MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER
 from agentd.autopilot.items import MissionItem, mission_difference
 from agentd.autopilot.link import Address, UdpLink, parse_url
 from agentd.autopilot.mission_client import MissionDownload, MissionUpload
-from agentd.autopilot.modes import Flavour, Intent, flavour_of
-from agentd.autopilot.telemetry import Telemetry, update
-from agentd.autopilot import procedures
+from agentd.autopilot.modes import Flavour, Intent
+from agentd.autopilot.telemetry import Telemetry
 from agentd.model.mission import GeoOrigin
 
 log = logging.getLogger("agentd.autopilot")
 
-MAV_TYPE_GCS = 6
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
-_MISSION_IN = {"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM"}
 
 
 def companion_system_id(vehicle_id: int) -> int:
@@ -150,7 +141,7 @@ class Autopilot:
         if self._closed:
             raise AutopilotError("the autopilot link is closed")
         if self._link is None:
-            self._link = await UdpLink.open(self.endpoint, self._on_datagram)
+            self._link = await UdpLink.open(self.endpoint, lambda data, addr: inbound.receive(self, data, addr))
             self._heartbeat_task = asyncio.create_task(self._heartbeat_loop(), name="mavlink-heartbeat")
 
     async def connect(self, timeout: float) -> None:
@@ -272,6 +263,7 @@ class Autopilot:
         self._require_connected()
         if seq is None:
             seq = self._start_from if self._start_from is not None else (self.telemetry.mission_current or 0)
+        self.telemetry = replace(self.telemetry, last_reached=None)  # a re-run reports the same items again
         await procedures.start_mission(self, seq)
         self._start_from = None
 
@@ -360,83 +352,3 @@ class Autopilot:
         while True:
             self.send(self._heartbeat)
             await asyncio.sleep(self.heartbeat_period)
-
-    def _on_datagram(self, data: bytes, addr: Address) -> None:
-        msgs, malformed = self.codec.decode(data)
-        self._counters["malformed"] += malformed
-        for msg in msgs:
-            self._handle(msg, addr)
-
-    def _is_vehicle_heartbeat(self, msg: Any) -> bool:
-        return (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.target_component
-                and msg.type not in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER)
-                and msg.autopilot != MAV_AUTOPILOT_INVALID)
-
-    def _handle(self, msg: Any, addr: Address) -> None:
-        src = msg.get_srcSystem()
-        if self.target_system is None and self._is_vehicle_heartbeat(msg):
-            self.target_system = src
-        if src != self.target_system or msg.get_srcComponent() != self.target_component:
-            self._counters["foreign"] += 1
-            return
-        to_sys, to_comp = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
-        if to_sys not in (0, self.codec.source_system) or to_comp not in (0, self.codec.source_component):
-            return  # addressed to someone else on the same vehicle link
-        kind = msg.get_type()
-        if self._is_vehicle_heartbeat(msg):
-            self.flavour, self.vehicle_type = flavour_of(msg.autopilot), msg.type
-            if self._link is not None:
-                self._link.set_peer(addr)
-            self._connected.set()
-        if kind in _MISSION_IN:
-            self._route_mission(msg, kind)
-        elif kind == "COMMAND_ACK" and msg.command in self._commands:
-            machine, wake = self._commands[msg.command]
-            if not machine.finished:
-                self.emit(machine.receive_ack(msg.result, self._now()))
-                wake.set()
-        before = self.telemetry
-        self.telemetry = update(before, msg, now=self._now(), origin=self.origin,
-                                fuel_capacity=self.fuel_capacity, seq_offset=self.seq_offset)
-        if kind == "MISSION_ITEM_REACHED" and self.telemetry.last_reached is not None:
-            if self.telemetry.last_reached != before.last_reached:
-                self._callback(self._reached_cbs, self.telemetry.last_reached)
-        if self.telemetry is not before:
-            self._callback(self._telemetry_cbs, self.telemetry)
-            for pred, fut in self._waiters:
-                if not fut.done() and pred(self.telemetry):
-                    fut.set_result(None)
-
-    def _route_mission(self, msg: Any, kind: str) -> None:
-        machine = self._transfer
-        if machine is None or machine.finished or getattr(msg, "mission_type", 0) != machine.mission_type:
-            return
-        now = self._now()
-        if isinstance(machine, MissionUpload):
-            if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-                if kind == "MISSION_REQUEST":
-                    self._counters["legacy_requests"] += 1
-                self.emit(machine.receive_request(msg.seq, now))
-            elif kind == "MISSION_ACK":
-                self.emit(machine.receive_ack(msg.type, now))
-        else:
-            if kind == "MISSION_COUNT":
-                self.emit(machine.receive_count(msg.count, now))
-            elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-                try:
-                    item = item_from_message(msg)
-                except ValueError:
-                    self._counters["malformed"] += 1
-                    return
-                self.emit(machine.receive_item(item, now))
-            elif kind == "MISSION_ACK":
-                self.emit(machine.receive_ack(msg.type, now))
-        self._transfer_wake.set()
-
-    def _callback(self, cbs: Sequence[Callable[[Any], None]], arg: Any) -> None:
-        for cb in cbs:
-            try:
-                cb(arg)
-            except Exception:  # a listener's bug must not stop the pump
-                self._counters["callback_errors"] += 1
-                log.exception("autopilot.callback_failed")

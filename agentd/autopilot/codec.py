@@ -10,7 +10,7 @@ between pymavlink's mission messages and our ``MissionItem``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -21,7 +21,7 @@ from agentd.autopilot.mission_client import Action, SendAck, SendCount, SendItem
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
-Message = mavlink.MAVLink_message
+Message: TypeAlias = Any  # pymavlink.dialects.v20.common.MAVLink_message; pymavlink ships no type hints
 
 
 def _nan(value: float | None) -> float:

@@ -36,6 +36,7 @@ import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from agentd.autopilot.errors import TransitionError
 from agentd.autopilot.items import MAV_MISSION_TYPE_MISSION, MissionItem
@@ -223,7 +224,7 @@ class _Transfer:
     """What upload and download share: the table walk, the deadline and the retry budget."""
 
     NAME = "transfer"
-    TABLE: dict  # state -> {event: next state}
+    TABLE: dict[Any, dict[Any, Any]]  # state -> {event: next state}
     TABLE_EVENTS: type[UploadEvent] | type[DownloadEvent]
     state: UploadState | DownloadState
 
