@@ -29,10 +29,12 @@ class FakeVehicle(asyncio.DatagramProtocol):
     """A scripted vehicle: the mission and command protocols by the book, flight by decree."""
 
     def __init__(self, *, sysid: int = 7, autopilot: int = PX4, drop_counts: int = 0, nack: int | None = None,
-                 mute_missions: bool = False, unsupported: tuple[int, ...] = (), refuse: int | None = None) -> None:
+                 mute_missions: bool = False, unsupported: tuple[int, ...] = (), refuse: int | None = None,
+                 legacy: bool = False, tamper: bool = False, mute_commands: bool = False) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.autopilot, self.drop_counts, self.nack = autopilot, drop_counts, nack
         self.mute_missions, self.unsupported, self.refuse = mute_missions, unsupported, refuse
+        self.legacy, self.tamper, self.mute_commands = legacy, tamper, mute_commands
         self.peer: tuple[str, int] | None = None
         self.transport: Any = None
         self.mission: list[Any] = []
@@ -104,7 +106,8 @@ class FakeVehicle(asyncio.DatagramProtocol):
     def _next(self, m: Any) -> None:
         src = m.get_srcSystem(), m.get_srcComponent()
         if len(self.incoming) < self.count:
-            return self.send(mavlink.MAVLink_mission_request_int_message(*src, len(self.incoming), 0))
+            request = mavlink.MAVLink_mission_request_message if self.legacy else mavlink.MAVLink_mission_request_int_message
+            return self.send(request(*src, len(self.incoming), 0))
         self.mission = self.incoming
         self.send(mavlink.MAVLink_mission_ack_message(*src, 0, 0))
 
@@ -115,12 +118,16 @@ class FakeVehicle(asyncio.DatagramProtocol):
         i = self.mission[m.seq]
         self.send(mavlink.MAVLink_mission_item_int_message(
             m.get_srcSystem(), m.get_srcComponent(), i.seq, i.frame, i.command, 0, i.autocontinue,
-            i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z, 0))
+            i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z + (5 if self.tamper else 0), 0))
 
     def on_COMMAND_LONG(self, m: Any) -> None:
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         self.commands.append((m.command, p))
+        if self.mute_commands:
+            return
         result = UNSUPPORTED if m.command in self.unsupported else (self.refuse or ACCEPTED)
+        if result == DENIED:
+            self.send(mavlink.MAVLink_statustext_message(4, b"Denied: not today", 0, 0))
         self.send(mavlink.MAVLink_command_ack_message(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
         if result != ACCEPTED:
             return
@@ -263,13 +270,74 @@ def test_hold_is_px4_loiter_and_unsupported_rtl_falls_back_to_the_rtl_mode() -> 
     run(body, unsupported=(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,))
 
 
-def test_refused_command_raises_with_the_result() -> None:
+def test_refused_command_raises_with_the_result_and_the_vehicles_reason() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
         with pytest.raises(CommandError, match="MAV_CMD_NAV_LAND refused: MAV_RESULT_DENIED") as err:
             await ap.land()
         assert err.value.result == DENIED and err.value.command == mavlink.MAV_CMD_NAV_LAND
+        assert str(err.value).endswith("(vehicle says: Denied: not today)")
+        assert ap.counters["nacks"] == 1
 
     run(body, refuse=DENIED)
+
+
+def test_unacknowledged_command_is_resent_with_rising_confirmation_then_fails() -> None:
+    async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        with pytest.raises(CommandError, match="no COMMAND_ACK for MAV_CMD_NAV_RETURN_TO_LAUNCH after 2 retries") as err:
+            await ap.return_to_launch()
+        assert err.value.result is None
+        confirmations = [m.confirmation for m in v.received if m.get_type() == "COMMAND_LONG"]
+        assert confirmations == [0, 1, 2] and ap.counters["timeouts"] == 3
+
+    run(body, mute_commands=True)
+
+
+def test_legacy_mission_request_is_answered_with_mission_item_int() -> None:
+    async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        await ap.upload_mission(ITEMS, timeout=0.2)
+        assert ap.counters["legacy_requests"] == 3
+        assert {m.get_type() for m in v.received if m.get_type().startswith("MISSION_ITEM")} == {"MISSION_ITEM_INT"}
+
+    run(body, legacy=True)
+
+
+def test_verify_catches_a_vehicle_that_holds_something_else() -> None:
+    async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        with pytest.raises(MissionTransferError, match="verification failed: item 0: z is 35.0, expected 30.0"):
+            await ap.upload_mission(ITEMS, timeout=0.2, verify=True)
+
+    run(body, tamper=True)
+
+
+def test_a_cancelled_upload_tells_the_vehicle() -> None:
+    async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        task = asyncio.create_task(ap.upload_mission(ITEMS, timeout=5.0))
+        await asyncio.sleep(0.1)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        await asyncio.sleep(0.05)
+        acks = [m for m in v.received if m.get_type() == "MISSION_ACK"]
+        assert [a.type for a in acks] == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
+        v.mute_missions = False
+        await ap.upload_mission(ITEMS, timeout=0.2)  # the slot is free again
+        assert len(v.mission) == 3
+
+    run(body, mute_missions=True)
+
+
+def test_a_vehicle_that_comes_back_on_another_port_is_followed() -> None:
+    async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        v.close()  # "reboot": same system id, new socket
+        v2 = await FakeVehicle.start(companion=ap.local_address)
+        try:
+            await ap.wait_for(lambda t: ap.vehicle_address == v2.address, timeout=1.0)
+            await ap.upload_mission(ITEMS, timeout=0.2)
+            assert len(v2.mission) == 3
+        finally:
+            v2.close()
+
+    run(body)
 
 
 def test_link_health_counters_and_malformed_datagrams() -> None:

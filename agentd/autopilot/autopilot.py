@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -82,6 +84,7 @@ class Autopilot:
         self.flavour: Flavour | None = None
         self.vehicle_type: int | None = None
         self.uploaded: tuple[MissionItem, ...] | None = None  # what the vehicle holds, as we numbered it
+        self.last_statustext: tuple[float, str] = (-math.inf, "")  # (receive time, text) of the latest STATUSTEXT
         self._start_from: int | None = None  # where start_mission begins after a fresh upload
         self._link: UdpLink | None = None
         self._heartbeat_task: asyncio.Task[None] | None = None
@@ -125,6 +128,11 @@ class Autopilot:
         if self._link is None:
             raise AutopilotError("not connected")
         return self._link.local_address
+
+    @property
+    def vehicle_address(self) -> Address | None:
+        """Where we send to: learned from the vehicle's datagrams (udpin) or configured (udpout)."""
+        return self._link.peer if self._link is not None else None
 
     def on_reached(self, cb: Callable[[int], None]) -> None:
         """Call ``cb(seq)`` (on the loop) for each MISSION_ITEM_REACHED, in our numbering."""
@@ -243,6 +251,7 @@ class Autopilot:
             )
             wake = asyncio.Event()
             self._commands[command] = (machine, wake)
+            sent_at = self._now()
             try:
                 await self._drive(machine, wake, lambda: self.emit(machine.start(self._now())))
             finally:
@@ -250,9 +259,13 @@ class Autopilot:
                 self._counters["retries"] += machine.resends
                 self._counters["timeouts"] += machine.timeouts
         if machine.state.name == "FAILED":
+            why = machine.failure or "command failed"
             if machine.result is not None:
                 self._counters["nacks"] += 1
-            raise CommandError(machine.failure or "command failed", command=command, result=machine.result)
+                said_at, text = self.last_statustext
+                if said_at >= sent_at and text:  # autopilots explain a refusal in a STATUSTEXT
+                    why += f" (vehicle says: {text})"
+            raise CommandError(why, command=command, result=machine.result)
 
     async def start_mission(self, seq: int | None = None) -> None:
         """Arm if needed, take off if on the ground, and run the mission.
@@ -310,7 +323,7 @@ class Autopilot:
     # -- the pump -------------------------------------------------------------------------
 
     def _now(self) -> float:
-        return asyncio.get_running_loop().time()
+        return time.monotonic()  # the clock of the loop's timers too; usable outside the loop
 
     def _require_connected(self) -> None:
         if self._closed:

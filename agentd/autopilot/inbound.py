@@ -61,6 +61,10 @@ def _handle(ap: Autopilot, msg: Any, addr: Address) -> None:
         if ap._link is not None:
             ap._link.set_peer(addr)
         ap._connected.set()
+    if kind == "STATUSTEXT":
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+        ap.last_statustext = (ap._now(), text)
+        log.info("vehicle.statustext system=%s severity=%d text=%s", ap.target_system, msg.severity, text)
     if kind in _MISSION_IN:
         _route_mission(ap, msg, kind)
     elif kind == "COMMAND_ACK" and msg.command in ap._commands:
