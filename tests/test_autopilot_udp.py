@@ -203,6 +203,8 @@ def test_upload_nack_raises_naming_the_result() -> None:
             await ap.upload_mission(ITEMS, timeout=0.2, retries=2)
         assert err.value.result == "MAV_MISSION_NO_SPACE" and ap.counters["nacks"] == 1
         assert ap.uploaded is None
+        v.nack = None
+        assert await ap.ensure_mission(ITEMS, timeout=0.2)  # the failed plan is retried, not skipped
 
     run(body, nack=mavlink.MAV_MISSION_NO_SPACE)
 
@@ -393,6 +395,9 @@ def test_close_abandons_a_pending_upload() -> None:
         await ap.close()
         with pytest.raises(MissionTransferError, match="cancelled"):
             await task
+        await asyncio.sleep(0.05)
+        acks = [m.type for m in v.received if m.get_type() == "MISSION_ACK"]
+        assert acks == [mavlink.MAV_MISSION_OPERATION_CANCELLED]  # the vehicle was told before the socket closed
 
     run(body, mute_missions=True)
 

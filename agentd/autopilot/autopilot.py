@@ -198,6 +198,7 @@ class Autopilot:
         self._require_connected()
         wire = procedures.to_vehicle_numbering(self, items)
         machine = MissionUpload(wire, timeout=timeout, retries=retries)
+        self.uploaded = None  # unknown until the vehicle accepts (ensure_mission must not skip a retry)
         await self._run_transfer(machine)
         self.uploaded = tuple(items)
         self._start_from = 0
@@ -207,6 +208,7 @@ class Autopilot:
             held = await self.download_mission(timeout=timeout, retries=retries)
             diff = mission_difference(items, held)
             if diff is not None:
+                self.uploaded = None
                 raise MissionTransferError(f"mission verification failed: {diff}")
 
     async def ensure_mission(self, items: Sequence[MissionItem], **kw: Any) -> bool:
@@ -233,7 +235,8 @@ class Autopilot:
                 for key in ("retries", "timeouts", "duplicates", "nacks"):
                     self._counters[key] += getattr(machine.stats, key)
         if machine.state.name == "FAILED":
-            raise MissionTransferError(f"{machine.NAME} to system {self.target_system} failed: {machine.failure}",
+            way = "to" if isinstance(machine, MissionUpload) else "from"
+            raise MissionTransferError(f"{machine.NAME} {way} system {self.target_system} failed: {machine.failure}",
                                        result=machine.result)
 
     # -- commands -------------------------------------------------------------------------
@@ -356,8 +359,8 @@ class Autopilot:
             self.send(action_to_message(action, self.target_system, self.target_component))
 
     def send(self, msg: mavlink.MAVLink_message) -> bool:
-        """Encode and send one message to the vehicle; False if the link cannot send yet."""
-        if self._link is None or self._closed:
+        """Encode and send one message to the vehicle; False if the link cannot send (yet, or any more)."""
+        if self._link is None:
             return False
         return self._link.send(self.codec.encode(msg))
 
