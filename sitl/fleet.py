@@ -44,13 +44,17 @@ def udp_free(port: int) -> bool:
             return False
 
 
-def free_vehicle_ids(count: int, first: int = 1) -> list[int]:
-    """``count`` consecutive vehicle ids whose default MAVLink ports (14540+N, 14580+N) are free."""
-    for start in range(first, 200):
-        ids = list(range(start, start + count))
-        if all(udp_free(14540 + i) and udp_free(14580 + i) for i in ids):
-            return ids
-    raise RuntimeError("no free MAVLink ports for the fleet")
+def free_udp_ports(count: int) -> list[int]:
+    """``count`` distinct UDP ports on 127.0.0.1 that are free right now."""
+    socks, ports = [], []
+    for _ in range(count):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+        ports.append(s.getsockname()[1])
+    for s in socks:
+        s.close()
+    return ports
 
 
 @dataclass
@@ -68,6 +72,8 @@ class Fleet:
     common_agentd_args: list[str] = field(default_factory=list)
     sitl_args: list[str] = field(default_factory=list)
     trusted_keys: Path | None = None
+    default_ports: bool = False  # True: PX4-style 14580+N / 14540+N; False: free ports picked at start
+    mav_ports: dict[int, tuple[int, int]] = field(default_factory=dict)  # vid -> (sitl port, onboard port)
     sitl: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
     agents: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
 
@@ -76,6 +82,12 @@ class Fleet:
         (self.workdir / "logs").mkdir(exist_ok=True)
         if not self.zenoh_base:
             self.zenoh_base = free_port_base(max(self.vehicles) + 1)
+        if not self.mav_ports:
+            if self.default_ports:
+                self.mav_ports = {v: (14580 + v, 14540 + v) for v in self.vehicles}
+            else:
+                ports = free_udp_ports(2 * len(self.vehicles))
+                self.mav_ports = {v: (ports[2 * i], ports[2 * i + 1]) for i, v in enumerate(self.vehicles)}
 
     def endpoint(self, vid: int) -> str:
         return f"tcp/127.0.0.1:{self.zenoh_base + vid}"
@@ -91,14 +103,18 @@ class Fleet:
 
     def start_sitl(self, vid: int) -> None:
         argv = [sys.executable, "-m", "sitl.cli", "--id", str(vid), "--mission", str(self.mission),
-                "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch), *self.sitl_args]
+                "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch),
+                "--port", str(self.mav_ports[vid][0]), "--onboard-port", str(self.mav_ports[vid][1]), *self.sitl_args]
         self.sitl[vid] = self._spawn(f"sitl-{vid}", argv)
 
-    def start_agent(self, vid: int) -> None:
+    def start_agent(self, vid: int, *, with_mission: bool = True) -> None:
+        """Start daemon ``vid``; ``with_mission=False`` leaves it to its state dir (or its peers)."""
         peers = [a for v in self.vehicles if v != vid for a in ("--connect", self.endpoint(v))]
-        argv = [sys.executable, "-m", "agentd.cli", "--id", str(vid), "--fleet", self.fleet,
-                "--mission", str(self.mission), "--state-dir", str(self.state_dir(vid)),
+        mission = ["--mission", str(self.mission)] if with_mission else []
+        argv = [sys.executable, "-m", "agentd.cli", "--id", str(vid), "--fleet", self.fleet, *mission,
+                "--state-dir", str(self.state_dir(vid)),
                 "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch),
+                "--mavlink", f"udpin:127.0.0.1:{self.mav_ports[vid][1]}",
                 "--listen", self.endpoint(vid), *peers, *self.common_agentd_args, *self.agentd_args.get(vid, [])]
         if self.trusted_keys is not None:
             argv += ["--trusted-keys", str(self.trusted_keys)]

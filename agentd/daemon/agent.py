@@ -234,6 +234,8 @@ class Agent:
             return
         try:
             mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
+            if self.vid not in {v.id for v in mission.vehicles}:
+                raise MissionError(f"vehicle {self.vid} is not in its vehicles list", source=mission.name, path="vehicles")
         except MissionError as e:
             self.counters["rejected_gcs"] += 1
             log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
@@ -326,6 +328,9 @@ class Agent:
     # ---------------------------------------------------------------- what intentions use
 
     def _accept(self, revision: int, mission: Mission) -> None:
+        if self.vid not in {v.id for v in mission.vehicles}:
+            raise MissionError(f"vehicle {self.vid} is not in the mission's vehicles list", source=mission.name,
+                               path="vehicles")
         install_mission(self.beliefs, revision, mission, self.clock.now())
         self._new_mission()
 

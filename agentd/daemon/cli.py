@@ -101,6 +101,9 @@ def main(argv: list[str]) -> int:
     setup_logging(args.log_level, args.log_format, args.id)
     try:
         mission = load_mission(args.mission) if args.mission else None
+        if mission is not None and args.id not in {v.id for v in mission.vehicles}:
+            raise MissionError(f"vehicle {args.id} is not in the vehicles list (it has "
+                               f"{', '.join(str(v.id) for v in mission.vehicles)})", source=str(args.mission), path="vehicles")
         cfg = DaemonConfig(
             vehicle_id=args.id, fleet=args.fleet, mission=mission, mission_path=args.mission,
             state_dir=args.state_dir or Path("state") / f"vehicle-{args.id}",
