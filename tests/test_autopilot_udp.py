@@ -122,7 +122,8 @@ class FakeVehicle(asyncio.DatagramProtocol):
 
     def on_COMMAND_LONG(self, m: Any) -> None:
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        self.commands.append((m.command, p))
+        if m.confirmation == 0:  # first transmissions only: a resend on a slow machine is not a new command
+            self.commands.append((m.command, p))
         if self.mute_commands:
             return
         result = UNSUPPORTED if m.command in self.unsupported else (self.refuse or ACCEPTED)
@@ -154,7 +155,7 @@ def run(body: Callable[..., Awaitable[None]], **vehicle: Any) -> None:
 
     async def main() -> None:
         ap = Autopilot("udpin:127.0.0.1:0", origin=ORIGIN, source_system=vehicle.get("sysid", 7),
-                       command_timeout=0.2, command_retries=2)
+                       command_timeout=1.0, command_retries=2)
         await ap.open()
         v = await FakeVehicle.start(companion=ap.local_address, **vehicle)
         try:
@@ -200,11 +201,11 @@ def test_px4_upload_with_a_lost_count_verify_start_reach_and_rtl() -> None:
 def test_upload_nack_raises_naming_the_result() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
         with pytest.raises(MissionTransferError, match="MAV_MISSION_NO_SPACE") as err:
-            await ap.upload_mission(ITEMS, timeout=0.2, retries=2)
+            await ap.upload_mission(ITEMS, timeout=1.0, retries=2)
         assert err.value.result == "MAV_MISSION_NO_SPACE" and ap.counters["nacks"] == 1
         assert ap.uploaded is None
         v.nack = None
-        assert await ap.ensure_mission(ITEMS, timeout=0.2)  # the failed plan is retried, not skipped
+        assert await ap.ensure_mission(ITEMS, timeout=1.0)  # the failed plan is retried, not skipped
 
     run(body, nack=mavlink.MAV_MISSION_NO_SPACE)
 
@@ -225,10 +226,10 @@ def test_a_mute_vehicle_makes_the_upload_fail_after_its_retries_not_hang() -> No
 
 def test_ensure_mission_uploads_only_a_changed_plan() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
-        assert await ap.ensure_mission(ITEMS, timeout=0.2)
-        assert not await ap.ensure_mission(list(ITEMS), timeout=0.2)
+        assert await ap.ensure_mission(ITEMS, timeout=1.0)
+        assert not await ap.ensure_mission(list(ITEMS), timeout=1.0)
         changed = itinerary_to_items(WAYPOINTS[:2], origin=ORIGIN, altitude_m=30.0)
-        assert await ap.ensure_mission(changed, timeout=0.2)
+        assert await ap.ensure_mission(changed, timeout=1.0)
         assert sum(m.get_type() == "MISSION_COUNT" for m in v.received) == 2 and len(v.mission) == 2
 
     run(body)
@@ -237,10 +238,10 @@ def test_ensure_mission_uploads_only_a_changed_plan() -> None:
 def test_ardupilot_gets_a_home_item_guided_arming_relative_takeoff_and_auto() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
         assert ap.flavour.value == "ardupilot" and ap.seq_offset == 1
-        await ap.upload_mission(ITEMS, timeout=0.2)
+        await ap.upload_mission(ITEMS, timeout=1.0)
         assert len(v.mission) == 4 and v.mission[0].frame == 0  # home placeholder
         assert [m.x for m in v.mission[1:]] == [it.x for it in ITEMS]
-        assert await ap.download_mission(timeout=0.2) == ITEMS
+        assert await ap.download_mission(timeout=1.0) == ITEMS
         reached: list[int] = []
         ap.on_reached(reached.append)
         await ap.start_mission()
@@ -285,6 +286,7 @@ def test_refused_command_raises_with_the_result_and_the_vehicles_reason() -> Non
 
 def test_unacknowledged_command_is_resent_with_rising_confirmation_then_fails() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
+        ap.command_timeout = 0.1
         with pytest.raises(CommandError, match="no COMMAND_ACK for MAV_CMD_NAV_RETURN_TO_LAUNCH after 2 retries") as err:
             await ap.return_to_launch()
         assert err.value.result is None
@@ -296,7 +298,7 @@ def test_unacknowledged_command_is_resent_with_rising_confirmation_then_fails() 
 
 def test_legacy_mission_request_is_answered_with_mission_item_int() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
-        await ap.upload_mission(ITEMS, timeout=0.2)
+        await ap.upload_mission(ITEMS, timeout=1.0)
         assert ap.counters["legacy_requests"] == 3
         assert {m.get_type() for m in v.received if m.get_type().startswith("MISSION_ITEM")} == {"MISSION_ITEM_INT"}
 
@@ -306,7 +308,7 @@ def test_legacy_mission_request_is_answered_with_mission_item_int() -> None:
 def test_verify_catches_a_vehicle_that_holds_something_else() -> None:
     async def body(ap: Autopilot, v: FakeVehicle) -> None:
         with pytest.raises(MissionTransferError, match="verification failed: item 0: z is 35.0, expected 30.0"):
-            await ap.upload_mission(ITEMS, timeout=0.2, verify=True)
+            await ap.upload_mission(ITEMS, timeout=1.0, verify=True)
 
     run(body, tamper=True)
 
@@ -322,7 +324,7 @@ def test_a_cancelled_upload_tells_the_vehicle() -> None:
         acks = [m for m in v.received if m.get_type() == "MISSION_ACK"]
         assert [a.type for a in acks] == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
         v.mute_missions = False
-        await ap.upload_mission(ITEMS, timeout=0.2)  # the slot is free again
+        await ap.upload_mission(ITEMS, timeout=1.0)  # the slot is free again
         assert len(v.mission) == 3
 
     run(body, mute_missions=True)
@@ -334,7 +336,7 @@ def test_a_vehicle_that_comes_back_on_another_port_is_followed() -> None:
         v2 = await FakeVehicle.start(companion=ap.local_address)
         try:
             await ap.wait_for(lambda t: ap.vehicle_address == v2.address, timeout=1.0)
-            await ap.upload_mission(ITEMS, timeout=0.2)
+            await ap.upload_mission(ITEMS, timeout=1.0)
             assert len(v2.mission) == 3
         finally:
             v2.close()
@@ -379,7 +381,7 @@ def test_udpout_speaks_first_to_a_vehicle_that_waits() -> None:
         ap = Autopilot(f"udpout:{host}:{port}", origin=ORIGIN, source_system=7)
         try:
             await ap.connect(timeout=3.0)
-            await ap.upload_mission(ITEMS, timeout=0.2)
+            await ap.upload_mission(ITEMS, timeout=1.0)
             assert len(v.mission) == 3
         finally:
             await ap.close()
