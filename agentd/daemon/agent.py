@@ -27,7 +27,7 @@ from agentd.daemon.config import DaemonConfig
 from agentd.daemon.flight import FlightDirector, safe_path
 from agentd.daemon.intentions import Broker, Planning, Reactive, SafePath
 from agentd.daemon.library import Library
-from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, from_wire, to_wire
+from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, from_wire, percentiles, to_wire
 from agentd.daemon.perceptions import (
     EpochTick,
     EventKind,
@@ -534,6 +534,8 @@ class Agent:
             "counters": self.all_counters(),
             "timing": self.monitor.snapshot(),
             "round_ms": self.driver.last_round_ms[-20:],
+            "negotiation_ms": percentiles(self.driver.epoch_ms),
+            "negotiation_ms_samples": self.driver.epoch_ms[-200:],
         }
 
     def _on_status_query(self, key: str, payload: bytes | None) -> bytes:

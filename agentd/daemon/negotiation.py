@@ -102,12 +102,14 @@ class NegotiationDriver:
         self.counters = {"epochs": 0, "rounds": 0, "rounds_timed_out": 0, "planner_calls": 0, "planner_cuts": 0,
                          "incomplete": 0, "cut_negotiations": 0}
         self.last_round_ms: list[float] = []
+        self.epoch_ms: list[float] = []  # wall time of each complete negotiation (all rounds), last 1000
 
     async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
                         deadline: float, valid: Callable[[Itinerary], bool]) -> Outcome:
         """One epoch: N_neg rounds and the commit round, all before ``deadline`` (loop time)."""
         loop = asyncio.get_running_loop()
+        began = loop.time()
         self.counters["epochs"] += 1
         self.inbox.forget_before(epoch - 1)
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs)
@@ -141,7 +143,21 @@ class NegotiationDriver:
                 action = self.negotiator.on_plan(picked)
             elif isinstance(action, Done):
                 self.counters["incomplete"] += int(not action.outcome.complete)
+                self.epoch_ms.append((loop.time() - began) * 1000.0)
+                del self.epoch_ms[:-1000]
                 return action.outcome
+
+
+def percentiles(values: list[float]) -> dict[str, float]:
+    """p50/p90/p99/max of a sample (empty dict for no sample)."""
+    if not values:
+        return {}
+    v = sorted(values)
+
+    def q(p: float) -> float:
+        return v[min(len(v) - 1, int(math.ceil(p * len(v))) - 1)]
+
+    return {"n": len(v), "p50": q(0.50), "p90": q(0.90), "p99": q(0.99), "max": v[-1]}
 
 
 def epoch_of(mission_time: float, epoch_s: float) -> int:

@@ -1,0 +1,96 @@
+"""The intention scheduler: budgets cut on time, the routing table is followed, misses are counted."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from agentd.daemon.perceptions import Event, EventKind
+from agentd.daemon.scheduler import Reaction, Scheduler
+from agentd.timing import TimingMonitor, default_network
+
+
+class Scripted:
+    """An intention that takes ``seconds`` and answers ``outcome`` (or ``cut_outcome`` when cut)."""
+
+    def __init__(self, name: str, seconds: float, outcome: str, cut_outcome: str = "done") -> None:
+        self.name, self.seconds, self.outcome, self.cut_outcome = name, seconds, outcome, cut_outcome
+        self.runs = 0
+        self.cuts = 0
+
+    async def run(self, reaction: Reaction, deadline: float) -> str:
+        self.runs += 1
+        await asyncio.sleep(self.seconds)
+        return self.outcome
+
+    def cut(self, reaction: Reaction) -> str:
+        self.cuts += 1
+        return self.cut_outcome
+
+
+def make(planning_s: float, broker_outcome: str = "valid", deadline: float = 0.5):
+    net = default_network(deadline=deadline, br_time=0.02, safe_path=0.02, broker=0.02, planning=0.1, tick_s=0.01)
+    intentions = {
+        "Reactive": Scripted("Reactive", 0.0, "replan"),
+        "SafePath": Scripted("SafePath", 0.0, "found"),
+        "Planning": Scripted("Planning", planning_s, "done"),
+        "Broker": Scripted("Broker", 0.0, broker_outcome),
+    }
+    monitor = TimingMonitor(net)
+    return Scheduler(net, intentions, monitor), intentions, monitor
+
+
+def event() -> Event:
+    return Event(kind=EventKind.EPOCH, t=0.0)
+
+
+def test_planning_past_its_budget_is_cut_on_time_and_the_reaction_goes_on() -> None:
+    sched, intentions, monitor = make(planning_s=5.0)
+    started = time.monotonic()
+    reaction = asyncio.run(sched.react(event()))
+    elapsed = time.monotonic() - started
+    assert intentions["Planning"].cuts == 1 and sched.counters["cuts"] == 1
+    assert 0.1 <= elapsed < 0.3, f"the cut at 0.1 s took {elapsed:.3f} s"
+    assert reaction.path == [("Reactive", "replan"), ("Planning", "done"), ("Broker", "valid")]
+    assert monitor.snapshot()["deadline_misses"] == 0
+
+
+def test_broker_replans_at_most_once() -> None:
+    sched, intentions, _ = make(planning_s=0.0, broker_outcome="invalid")
+    reaction = asyncio.run(sched.react(event()))
+    assert [name for name, _ in reaction.path] == ["Reactive", "Planning", "Broker", "Planning", "Broker"]
+    assert intentions["Planning"].runs == 2
+
+
+def test_a_reaction_over_the_deadline_is_counted_as_a_miss() -> None:
+    # Every intention honours its budget, but the deadline is shorter than the path: a miss.
+    sched, _, monitor = make(planning_s=5.0, broker_outcome="invalid", deadline=0.15)
+    asyncio.run(sched.react(event()))
+    assert sched.counters["deadline_misses"] == 1 and monitor.misses == 1
+
+
+def test_the_loop_stays_responsive_while_planning_runs_to_its_cut() -> None:
+    sched, _, _ = make(planning_s=5.0)
+    beats: list[float] = []
+
+    async def heartbeat() -> None:
+        while True:
+            beats.append(time.monotonic())
+            await asyncio.sleep(0.01)
+
+    async def main() -> None:
+        hb = asyncio.create_task(heartbeat())
+        await sched.react(event())
+        hb.cancel()
+
+    asyncio.run(main())
+    gaps = [b - a for a, b in zip(beats, beats[1:])]
+    assert len(beats) >= 8 and max(gaps) < 0.05
+
+
+def test_missing_intention_implementation_is_refused() -> None:
+    net = default_network(deadline=1.0, tick_s=0.01, br_time=0.01, safe_path=0.01, broker=0.01, planning=0.1)
+    with pytest.raises(ValueError, match="no implementation"):
+        Scheduler(net, {}, TimingMonitor(net))
