@@ -6,10 +6,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: setup test demo bench experiment clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml tests/requirements-mavproxy.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q --no-deps -r tests/requirements-mavproxy.txt  # a real GCS for the sitl tests
 	@command -v spin >/dev/null 2>&1 || { echo "installing the SPIN model checker (Debian package spin)"; \
 	  (apt-get update -qq && apt-get install -y -qq spin) >/dev/null || echo "warning: could not install spin"; }
 	@command -v gcc >/dev/null 2>&1 || { echo "installing gcc (SPIN preprocesses with it and compiles its verifier)"; \

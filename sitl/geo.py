@@ -11,6 +11,7 @@ anchors it there). Pure functions; the daemon reuses them.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Protocol
 
 #: Earth radius used by the approximation (WGS-84 equatorial radius, metres).
@@ -27,6 +28,28 @@ class Origin(Protocol):
 
     @property
     def lon(self) -> float: ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class GeoPoint:
+    """A WGS-84 position (degrees, metres AMSL); interchangeable with ``agentd.model.mission.GeoOrigin``.
+
+    Kept here so that a ``sitl`` process need not import the planning model (numpy, shapely).
+    """
+
+    lat: float
+    lon: float
+    alt: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("lat", "lon", "alt"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if not -90.0 <= self.lat <= 90.0:
+            raise ValueError(f"lat must be in [-90, 90], got {self.lat}")
+        if not -180.0 <= self.lon <= 180.0:
+            raise ValueError(f"lon must be in [-180, 180], got {self.lon}")
 
 
 def _cos_lat(origin: Origin) -> float:

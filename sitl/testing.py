@@ -109,6 +109,23 @@ class MavClient:
         self.seen.extend(msgs)
         return msgs
 
+    def drain(self) -> list[mavlink.MAVLink_message]:
+        """Every message already queued on the socket (does not wait)."""
+        out: list[mavlink.MAVLink_message] = []
+        self.sock.setblocking(False)
+        try:
+            while True:
+                data, addr = self.sock.recvfrom(65536)
+                if self.vehicle is None:
+                    self.vehicle = addr
+                out.extend(m for m in decode(data) if m.get_type() != "BAD_DATA")
+        except BlockingIOError:
+            pass
+        finally:
+            self.sock.setblocking(True)
+        self.seen.extend(out)
+        return out
+
     def wait(self, mtype: str | Iterable[str], timeout: float = 5.0,
              where: Callable[[Any], bool] = lambda m: True) -> Any:
         """The next message of ``mtype`` that satisfies ``where``; AssertionError after ``timeout``."""

@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agentd.model.mission import GeoOrigin
 from sitl import vehicle_commands, vehicle_params
-from sitl.geo import enu_to_geo
+from sitl.geo import GeoPoint, enu_to_geo
 from sitl.mission_protocol import MESSAGE_TYPES as MISSION_MESSAGES
 from sitl.mission_protocol import MissionProtocol, Timing
 from sitl.px4_modes import FlightMode, decode_custom
@@ -69,7 +68,7 @@ class VehicleConfig:
 
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
-    origin: GeoOrigin = GeoOrigin(lat=40.85, lon=14.27, alt=0.0)
+    origin: GeoPoint = GeoPoint(lat=40.85, lon=14.27, alt=0.0)  # or an agentd GeoOrigin
     flight: FlightConfig = FlightConfig(home=(0.0, 0.0))
     speedup: float = 1.0
     mission_capacity: int = 500

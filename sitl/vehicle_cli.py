@@ -11,7 +11,7 @@ import time
 
 from agentd.clock import FleetClock
 from agentd.errors import MissionError
-from agentd.model.mission import GeoOrigin
+from sitl.geo import GeoPoint
 from sitl.px4_modes import FlightMode
 from sitl.udp import run_vehicle
 from sitl.vehicle import Faults, Vehicle, VehicleConfig
@@ -43,7 +43,7 @@ def _triple(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError(f"expected LAT,LON[,ALT], got {text!r}")
     try:
         values = [float(p) for p in parts] + ([0.0] if len(parts) == 2 else [])
-        GeoOrigin(lat=values[0], lon=values[1], alt=values[2])
+        GeoPoint(lat=values[0], lon=values[1], alt=values[2])
     except ValueError as e:
         raise argparse.ArgumentTypeError(f"{text!r}: {e}") from e
     return values[0], values[1], values[2]
@@ -119,7 +119,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     sysid = args.sysid if args.sysid is not None else args.id
     if not 1 <= sysid <= 255:
         parser.error(f"--sysid must be in 1..255, got {sysid}")
-    origin, home = GeoOrigin(lat=40.85, lon=14.27, alt=0.0), (0.0, 0.0)
+    origin, home = GeoPoint(lat=40.85, lon=14.27, alt=0.0), (0.0, 0.0)
     speed, altitude, capacity, burn = 15.0, 50.0, 100.0, 0.0
     if args.mission:
         from agentd.model.template import load_mission
@@ -134,7 +134,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         origin, speed, altitude = mission.origin, mission.v0, mission.altitude_m
         capacity, burn = mission.fuel.capacity, mission.fuel.burn_per_m
     if args.home is not None:
-        origin, home = GeoOrigin(lat=args.home[0], lon=args.home[1], alt=args.home[2]), (0.0, 0.0)
+        origin, home = GeoPoint(lat=args.home[0], lon=args.home[1], alt=args.home[2]), (0.0, 0.0)
     if args.burn_per_m is not None and args.burn_per_m < 0:
         parser.error("--burn-per-m must be >= 0")
     failsafe = {"land": FlightMode.LAND, "rtl": FlightMode.RTL, "none": None}[args.battery_failsafe]
