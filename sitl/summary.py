@@ -72,11 +72,12 @@ _COLUMNS = (("t_exp", "t_exp", ".1f"), ("idle_worst", "idle_worst", ".1f"), ("ec
             ("utility_worst", "worst μ_T", ".5f"))
 
 
-def _grid(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def _grid(header: Sequence[str], rows: Sequence[Sequence[str]], left: int = 1) -> list[str]:
+    """Aligned text columns: the first ``left`` ones flush left (names), the rest flush right (numbers)."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 
     def line(r: Sequence[str]) -> str:
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+        return "  ".join(c.ljust(w) if i < left else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
 
     return [line(header), "  ".join("-" * w for w in widths), *(line(r) for r in rows)]
 
@@ -120,4 +121,4 @@ def format_sweep(sweep: Sequence[Mapping]) -> str:
                          _cell(s["t_exp"], ".1f"), _cell(s["idle_worst"], ".1f"), _cell(s["eci_mean"], ".4f"),
                          _cell(s["eci_worst"], ".4f"), f"{eff['mean']:.4f}" if with_eff else "",
                          f"{eff['min']:.4f}" if with_eff else ""])
-    return "\n".join(["horizon sweep (mean ± Student-t 95% half-width)", "", *_grid(header, rows)])
+    return "\n".join(["horizon sweep (mean ± Student-t 95% half-width)", "", *_grid(header, rows, left=2)])
