@@ -27,6 +27,7 @@ import json
 import logging
 import os
 import threading
+from pathlib import Path
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -43,12 +44,14 @@ MAX_PUBLISHERS = 64
 
 
 def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Sequence[str] = (),
-                connect: Sequence[str] = (), lease_ms: int | None = None) -> zenoh.Config:
+                connect: Sequence[str] = (), lease_ms: int | None = None,
+                acl_file: str | os.PathLike[str] | None = None) -> zenoh.Config:
     """A Zenoh config: the file (if any), then our defaults for what it leaves unset, then the arguments.
 
     Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false`` and, without a file, listening on
     ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
-    file's endpoints when given.
+    file's endpoints when given. ``acl_file`` holds an ``access_control`` block (see
+    :mod:`agentd.transport.acl`) that replaces the file's.
     """
     try:
         config = zenoh.Config.from_file(os.fspath(config_file)) if config_file is not None else zenoh.Config()
@@ -65,6 +68,10 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
             config.insert_json5("connect/endpoints", json.dumps(list(connect)))
         if lease_ms is not None:
             config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+        if acl_file is not None:
+            config.insert_json5("access_control", Path(acl_file).read_text())
+    except OSError as e:
+        raise TransportError(f"cannot read {e.filename}: {e.strerror}") from None
     except zenoh.ZError as e:
         raise TransportError(f"bad Zenoh configuration ({config_file or 'defaults'}): {e}") from None
     return config
