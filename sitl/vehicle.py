@@ -219,11 +219,16 @@ class Vehicle:
 
     def _fly_to(self, now: float) -> list[Outgoing]:
         """Integrate the flight up to ``now``; the messages its events call for."""
-        dt = max(0.0, now - self._last)
-        self._last = max(self._last, now)
         out = self._check_faults(now)
-        for event in self.flight.step(dt):
-            out.extend(self._on_event(event, now))
+        remaining = max(0.0, now - self._last)
+        self._last = max(self._last, now)
+        while True:  # stop at each event, so its messages carry the state of that moment
+            events, flown = self.flight.step_until_event(remaining)
+            remaining -= flown
+            for event in events:
+                out.extend(self._on_event(event, now - remaining))
+            if not events or remaining <= 1e-9:
+                break
         self.protocol.current_seq = self.flight.current_seq
         return out
 
@@ -247,7 +252,9 @@ class Vehicle:
         if isinstance(event, ItemReached):
             self.reached.append(event.seq)
             log.info("mission.item_reached vehicle=%d seq=%d t=%.1f", sysid, event.seq, now)
-            return [(mavlink.MAVLink_mission_item_reached_message(event.seq), BROADCAST)]
+            # the position first, so a listener sees where the item was reached when it hears of it
+            return [(BUILDERS[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT](self, now), BROADCAST),
+                    (mavlink.MAVLink_mission_item_reached_message(event.seq), BROADCAST)]
         if isinstance(event, CurrentChanged):
             return [(BUILDERS[mavlink.MAVLINK_MSG_ID_MISSION_CURRENT](self, now), BROADCAST)]
         if isinstance(event, ModeChanged):

@@ -186,22 +186,40 @@ class Flight:
 
     def step(self, dt: float) -> list[FlightEvent]:
         """Fly ``dt`` seconds of mission time; the events say what happened on the way."""
+        events: list[FlightEvent] = []
+        remaining = dt
+        while True:
+            batch, flown = self.step_until_event(remaining)
+            events.extend(batch)
+            remaining -= flown
+            if not batch or remaining <= _EPS:
+                return events
+
+    def step_until_event(self, dt: float) -> tuple[list[FlightEvent], float]:
+        """Fly up to ``dt`` seconds but stop at the first event: (events, seconds flown).
+
+        Stopping there lets the caller report the state at the very moment an
+        item is reached or a mode changes, whatever its tick size.
+        """
         if dt < 0 or not math.isfinite(dt):
             raise ValueError(f"dt must be finite and >= 0, got {dt}")
         start, start_alt = self.body.position, self.alt
         remaining = dt
-        for _ in range(64):  # bounded: each pass either uses time or changes item/mode
-            if remaining <= _EPS:
+        for _ in range(64):  # bounded: each pass either uses time or makes an event
+            if self._events or remaining <= _EPS:
                 break
             used = self._advance(remaining)
-            if used is None:
+            if used is None:  # nothing to do: the time passes idle
+                remaining = 0.0
                 break
             remaining -= used
-        if dt > 0:
+        flown = dt - remaining if self._events else dt
+        if flown > 0:
             pos = self.body.position
-            self.velocity = ((pos[0] - start[0]) / dt, (pos[1] - start[1]) / dt, (self.alt - start_alt) / dt)
+            self.velocity = ((pos[0] - start[0]) / flown, (pos[1] - start[1]) / flown,
+                             (self.alt - start_alt) / flown)
         events, self._events = self._events, []
-        return events
+        return events, flown
 
     def _advance(self, dt: float) -> float | None:
         """Spend up to ``dt`` seconds; None when there is nothing to do until a command."""

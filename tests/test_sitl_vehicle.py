@@ -300,3 +300,20 @@ def test_garbage_decodes_to_nothing_the_vehicle_handles():
     for msg in parser.parse_buffer(bytes(frame)) or []:
         assert v.handle(msg, GCS, 0) == []
     assert not v.flight.armed
+
+
+def test_item_reached_comes_with_the_position_where_it_was_reached_whatever_the_tick():
+    v = make()
+    load(v, [wp(0, 100, 0), wp(1, 100, 100)])
+    cmd(v, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    cmd(v, C.MAV_CMD_MISSION_START)
+    msgs = run(v, 0, 30, dt=7.0)  # ticks far coarser than the legs
+    at = {}
+    for prev, m in zip(msgs, msgs[1:]):
+        if m.get_type() == "MISSION_ITEM_REACHED":
+            assert prev.get_type() == "GLOBAL_POSITION_INT"
+            at[m.seq] = (prev.lat, prev.lon, prev.time_boot_ms)
+    for seq, (east, north, t_ms) in {0: (100, 0, 14_000), 1: (100, 100, 24_000)}.items():
+        lat, lon = enu_to_geo(ORIGIN, east, north)
+        assert abs(at[seq][0] - to_e7(lat)) <= 1 and abs(at[seq][1] - to_e7(lon)) <= 1
+        assert abs(at[seq][2] - t_ms) <= 1  # 4 s climb to 20 m, then 100 m legs at 10 m/s
