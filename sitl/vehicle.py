@@ -121,6 +121,7 @@ class Vehicle:
         self.counters: Counter[str] = Counter()
         self._boot = now
         self._last = now
+        self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
         self._gps_was_lost = False
         self._battery_was_failed = False
 
@@ -293,8 +294,16 @@ def _on_set_current(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: f
 
 def _on_command(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: float) -> list[Outgoing]:
     command = vehicle_commands.from_message(msg, peer)
+    key = (command.system, command.component, command.command)
+    previous = v._recent_commands.get(key)
+    if (command.confirmation > 0 and previous is not None and now - previous[2] <= 3.0 * v.config.speedup
+            and vehicle_commands.same_params(previous[0], command.params)):
+        v.counters["command_duplicates"] += 1  # our ACK was lost: say it again, do not do it twice
+        return [vehicle_commands.ack(command, previous[1])]
     out = vehicle_commands.execute(v, command, now)
-    log.debug("command vehicle=%d cmd=%d result=%d", v.config.system_id, command.command, out[0][0].result)
+    result = out[0][0].result
+    v._recent_commands[key] = (command.params, result, now)
+    log.debug("command vehicle=%d cmd=%d result=%d", v.config.system_id, command.command, result)
     return out
 
 

@@ -41,6 +41,7 @@ class Command:
     system: int
     component: int
     peer: Hashable
+    confirmation: int = 0  # > 0: a retransmission (COMMAND_LONG only)
 
     def to(self, msg: mavlink.MAVLink_message) -> Outgoing:
         return (msg, self.peer)
@@ -198,12 +199,20 @@ def from_message(msg: mavlink.MAVLink_message, peer: Hashable) -> Command:
     else:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
     return Command(command=int(msg.command), params=params, system=msg.get_srcSystem(),
-                   component=msg.get_srcComponent(), peer=peer)
+                   component=msg.get_srcComponent(), peer=peer, confirmation=int(getattr(msg, "confirmation", 0)))
+
+
+def same_params(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Equal parameters, NaN (the spec's "use the default") equal to NaN."""
+    return all(x == y or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b))
+
+
+def ack(c: Command, result: int) -> Outgoing:
+    return c.to(mavlink.MAVLink_command_ack_message(c.command, result, 0, 0, c.system, c.component))
 
 
 def execute(v: Vehicle, c: Command, now: float) -> list[Outgoing]:
     """Run ``c`` and answer with COMMAND_ACK (addressed to the sender) plus any replies."""
     handler = HANDLERS.get(c.command)
     result, extra = (UNSUPPORTED, []) if handler is None else handler(v, c, now)
-    ack = mavlink.MAVLink_command_ack_message(c.command, result, 0, 0, c.system, c.component)
-    return [c.to(ack), *extra]
+    return [ack(c, result), *extra]

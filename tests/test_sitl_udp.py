@@ -200,3 +200,19 @@ def test_system_id_and_gcs_port_are_configurable(extra):
         with SitlProcess(34, "--gcs-port", str(gcs_listener.port), *extra):
             hb = gcs_listener.wait("HEARTBEAT", 10)
             assert hb.get_srcSystem() == 200
+
+
+def test_mission_file_gives_origin_home_speed_altitude_and_fuel():
+    from pathlib import Path
+
+    from sitl.vehicle_cli import build_parser, config_from_args
+
+    example = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
+    parser = build_parser()
+    cfg = config_from_args(parser.parse_args(["--id", "2", "--mission", str(example)]), parser)
+    assert (cfg.origin.lat, cfg.origin.lon, cfg.origin.alt) == (40.85, 14.27, 12.0)
+    assert cfg.flight.home == (60.0, 30.0) and cfg.flight.cruise_speed == 15.0 and cfg.flight.altitude == 60.0
+    assert (cfg.flight.fuel_capacity, cfg.flight.burn_per_m) == (100.0, 0.002)
+    cfg = config_from_args(parser.parse_args(["--id", "2", "--mission", str(example), "--cruise-speed", "9",
+                                              "--home", "41,15,3"]), parser)
+    assert cfg.flight.cruise_speed == 9.0 and cfg.flight.home == (0.0, 0.0) and cfg.origin.lat == 41.0

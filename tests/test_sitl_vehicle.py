@@ -317,3 +317,16 @@ def test_item_reached_comes_with_the_position_where_it_was_reached_whatever_the_
         lat, lon = enu_to_geo(ORIGIN, east, north)
         assert abs(at[seq][0] - to_e7(lat)) <= 1 and abs(at[seq][1] - to_e7(lon)) <= 1
         assert abs(at[seq][2] - t_ms) <= 1  # 4 s climb to 20 m, then 100 m legs at 10 m/s
+
+
+def test_a_retransmitted_command_is_acknowledged_again_not_executed_twice():
+    v = make()
+    assert cmd(v, C.MAV_CMD_COMPONENT_ARM_DISARM, 1) == C.MAV_RESULT_ACCEPTED
+    takeoff = mavlink.MAVLink_command_long_message(SYS, 1, C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, 0, 0, 25.0)
+    assert [m.result for m, _ in send(v, takeoff, 0.0)] == [C.MAV_RESULT_ACCEPTED]
+    run(v, 0, 1)  # climbing: a fresh take-off would now be refused
+    retry = mavlink.MAVLink_command_long_message(SYS, 1, C.MAV_CMD_NAV_TAKEOFF, 1, 0, 0, 0, math.nan, 0, 0, 25.0)
+    assert [m.result for m, _ in send(v, retry, 1.0)] == [C.MAV_RESULT_ACCEPTED]
+    assert v.counters["command_duplicates"] == 1
+    fresh = mavlink.MAVLink_command_long_message(SYS, 1, C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, 0, 0, 25.0)
+    assert [m.result for m, _ in send(v, fresh, 1.0)] == [C.MAV_RESULT_TEMPORARILY_REJECTED]
