@@ -11,10 +11,6 @@ def main(argv: list[str] | None = None) -> int:
         from sitl.experiment import main as experiment_main
 
         return experiment_main(args[1:])
-    if args and args[0] == "simulate":
-        from sitl.simulate import main as simulate_main
-
-        return simulate_main(args[1:])
     from sitl.vehicle_cli import main as vehicle_main
 
     return vehicle_main(args)
