@@ -1,0 +1,272 @@
+"""What each ``gcs`` command does, once its options are parsed (see gcs.commands for the CLI).
+
+Every network command first builds and checks everything it will send (mission,
+key, zone), so bad input fails before a session is opened and changes nothing;
+then it opens one session, waits for the vehicles it needs (bounded by
+``--timeout``), acts, and closes the session. Return values are exit codes:
+0 done, 1 the fleet did not do it (see docs/GCS.md). Output goes to ``out``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import textwrap
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from agentd.errors import MissionError
+from agentd.model.mission import Mission
+from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat
+from agentd.security import generate_keypair, key_id, load_signing_key, sign_message
+from gcs import messages
+from gcs.config import GcsConfig
+from gcs.errors import GcsFailure, UsageError
+from gcs.link import Link, Opener, open_zenoh
+from gcs.logs import merge, read_observations
+from gcs.report import build_report, choose_window, with_added_zones, write_report
+from gcs.status import headline, render_table
+
+POLL_S = 0.25  # between status polls while waiting for an upload to be taken up
+QUERY_S = 1.0  # longest single status query while polling
+CLEAR = "\x1b[H\x1b[2J"
+
+
+async def _open(config: GcsConfig, opener: Opener | None) -> Link:
+    return Link(await (opener or open_zenoh)(config), config.keys)
+
+
+def _signed(message: Any, key_path: Path, source: str) -> tuple[bytes, str]:
+    key = load_signing_key(key_path)
+    try:
+        return sign_message(message, key), key.id
+    except ValueError as e:  # the one way a valid message fails: over the payload limit
+        raise MissionError(str(e), source=source) from None
+
+
+# --- offline commands ---
+
+
+def keygen(directory: Path, *, name: str = "gcs", force: bool = False, out: TextIO | None = None) -> int:
+    """Write an Ed25519 key pair; print the key id and where the files are."""
+    try:
+        private, public = generate_keypair(directory, name, overwrite=force)
+    except FileExistsError:
+        raise GcsFailure(f"{directory / (name + '.key')} already exists (use --force to replace it)") from None
+    except OSError as e:
+        raise GcsFailure(f"cannot write a key pair into {directory}: {e.strerror or e}") from None
+    print(f"key id {key_id(load_signing_key(private).public)}", file=out)
+    print(f"private key {private} (mode 0600: keep it on the GCS)", file=out)
+    print(f"public key  {public} (give it to every vehicle: agentd --trusted-keys {public})", file=out)
+    return 0
+
+
+def summary(m: Mission) -> str:
+    """One paragraph describing a validated mission."""
+    def plural(n: int, word: str) -> str:
+        return f"{n} {word}{'' if n == 1 else 's'}"
+    xs, ys = [p[0] for p in m.roi], [p[1] for p in m.roi]
+    nfz = ", ".join(z.id for z in m.no_fly_zones)
+    threats = ", ".join(f"{t.id} at {t.penalty:g}/m" for t in m.threats)
+    text = (
+        f"Mission {m.name!r} (revision {m.revision}) is valid: {plural(len(m.targets), 'target')}, "
+        f"{plural(len(m.vehicles), 'vehicle')} (ids {', '.join(str(v.id) for v in m.vehicles)}), "
+        f"{plural(len(m.no_fly_zones), 'no-fly zone')}{f' ({nfz}; margin {m.nfz_margin_m:g} m)' if nfz else ''}, "
+        f"{plural(len(m.threats), 'threat')}{f' ({threats})' if threats else ''}, "
+        f"in an ROI of {max(xs) - min(xs):g} × {max(ys) - min(ys):g} m. Planning window t_w {m.t_w:g} s "
+        f"({m.steps(m.t_w)} steps of {m.step_s:g} s), epoch {m.epoch_s:g} s, observation {m.t_obs:g} s; "
+        f"speed v0 {m.v0:g} m/s at {m.altitude_m:g} m; goal {m.goal.kind.value}; "
+        f"DSA p {m.dsa.p:g}, {m.dsa.n_neg} rounds; beta {m.beta:g}."
+    )
+    return textwrap.fill(text, width=100)
+
+
+def validate(path: Path, *, out: TextIO | None = None) -> int:
+    """Fully validate a mission template (MissionError if it is not valid)."""
+    print(summary(load_mission(path)), file=out)
+    return 0
+
+
+# --- upload ---
+
+
+def _vehicle_line(vid: int, status: Mapping[str, Any] | None, revision: int) -> tuple[bool, str]:
+    if status is None:
+        return False, f"  vehicle {vid}: no answer"
+    theirs = status.get("revision")
+    if theirs == revision:
+        return True, f"  vehicle {vid}: runs revision {revision}"
+    if isinstance(theirs, int) and theirs > revision:
+        return False, f"  vehicle {vid}: runs a newer revision {theirs}; this upload was ignored (use --revision)"
+    counters = status.get("counters") if isinstance(status.get("counters"), Mapping) else {}
+    refused = [f"{r} ×{counters[f'verifier_{r}']}" for r in ("unknown_key", "bad_signature", "replay")
+               if isinstance(counters.get(f"verifier_{r}"), int) and counters[f"verifier_{r}"] > 0]
+    hint = f" (its verifier refused: {', '.join(refused)})" if refused else ""
+    return False, f"  vehicle {vid}: still on revision {theirs}{hint}"
+
+
+async def upload(config: GcsConfig, mission_path: Path, key_path: Path, revision: int | None, *,
+                 opener: Opener | None = None, out: TextIO | None = None, now: float | None = None) -> int:
+    """Sign and publish a mission, then poll until its vehicles run it or the timeout passes."""
+    mission = load_mission(mission_path)
+    now = time.time() if now is None else now
+    rev = messages.mission_revision(mission, revision, now)
+    payload, kid = _signed(messages.mission_offer(mission, rev, now), key_path, str(mission_path))
+    expected = [v.id for v in mission.vehicles]
+    started = time.monotonic()
+    deadline = started + config.timeout_s
+    link = await _open(config, opener)
+    try:
+        # half the time at most to find the fleet: the rest is for the vehicles to take the mission up
+        alive = await link.presence(expected, started + config.timeout_s / 2)
+        await link.publish(config.keys.mission(), payload)
+        print(f"mission {mission.name!r} revision {rev} signed by key {kid}, published on {config.keys.mission()} "
+              f"({len(alive)} vehicles alive)", file=out)
+        latest: dict[int, dict[str, Any]] = {}
+        while True:
+            poll = await link.statuses(max(0.05, min(QUERY_S, deadline - time.monotonic())))
+            latest.update(poll.statuses)
+            if all(latest.get(v, {}).get("revision") == rev for v in expected) or time.monotonic() >= deadline:
+                break
+            await asyncio.sleep(min(POLL_S, max(0.0, deadline - time.monotonic())))
+    finally:
+        await link.close()
+    others = sorted(set(latest) - set(expected))
+    results = [_vehicle_line(v, latest.get(v), rev) for v in expected + others]
+    for _, line in results:
+        print(line, file=out)
+    took = sum(ok for ok, _ in results)
+    print(f"{took} of {len(expected)} vehicles run revision {rev}", file=out)
+    if took == 0:
+        raise GcsFailure(f"no vehicle took mission revision {rev} within {config.timeout_s:g} s"
+                         + ("" if alive else " (no vehicle was seen alive: check --connect / --zenoh-config)"))
+    return 0
+
+
+# --- status and watch ---
+
+
+async def _poll(link: Link, config: GcsConfig, wait_presence: bool) -> list[dict[str, Any]]:
+    if wait_presence:
+        await link.presence(None, time.monotonic() + config.timeout_s)
+    poll = await link.statuses(config.timeout_s)
+    for problem in poll.problems:
+        print(f"gcs: warning: {problem}", file=sys.stderr)
+    return [poll.statuses[v] for v in sorted(poll.statuses)]
+
+
+async def status(config: GcsConfig, *, as_json: bool = False, opener: Opener | None = None,
+                 out: TextIO | None = None) -> int:
+    """Query every vehicle once and print the table (or the raw status dicts as JSON)."""
+    link = await _open(config, opener)
+    try:
+        statuses = await _poll(link, config, wait_presence=True)
+    finally:
+        await link.close()
+    if as_json:
+        print(json.dumps(statuses, indent=2, default=str), file=out)
+    else:
+        print(headline(statuses, config.fleet), file=out)
+        if statuses:
+            print(render_table(statuses), file=out)
+    if not statuses:
+        raise GcsFailure(f"no vehicle of fleet {config.fleet!r} answered within {config.timeout_s:g} s "
+                         "(check --connect / --zenoh-config and --fleet)")
+    return 0
+
+
+async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | None = None,
+                opener: Opener | None = None, out: TextIO | None = None) -> int:
+    """Re-query and reprint the status table every ``interval`` s until Ctrl-C or ``duration``."""
+    if not interval > 0:
+        raise UsageError("--interval", f"expected seconds > 0, got {interval:g}")
+    if duration is not None and not duration > 0:
+        raise UsageError("--duration", f"expected seconds > 0, got {duration:g}")
+    out = sys.stdout if out is None else out
+    tty = out.isatty()
+    end = None if duration is None else time.monotonic() + duration
+    link = await _open(config, opener)
+    try:
+        first = True
+        while end is None or time.monotonic() < end:
+            started = time.monotonic()
+            statuses = await _poll(link, config, wait_presence=first)
+            first = False
+            stamp = time.strftime("%H:%M:%S")
+            text = f"{headline(statuses, config.fleet)} at {stamp}"
+            if statuses:
+                text += "\n" + render_table(statuses)
+            out.write((CLEAR + text + "\n") if tty else (text + "\n\n"))
+            out.flush()
+            pause = interval - (time.monotonic() - started)
+            if end is not None:
+                pause = min(pause, end - time.monotonic())
+            if pause > 0:
+                await asyncio.sleep(pause)
+    finally:
+        await link.close()
+    return 0
+
+
+# --- commands ---
+
+
+async def send_command(config: GcsConfig, kind: str, target: messages.VehicleTarget, args: dict[str, Any],
+                       key_path: Path, *, opener: Opener | None = None, out: TextIO | None = None,
+                       now: float | None = None) -> int:
+    """Sign and publish one Command; exit 1 if no addressed vehicle was seen alive."""
+    now = time.time() if now is None else now
+    cmd = messages.command(kind, target, args, now)
+    payload, kid = _signed(cmd, key_path, f"{kind} command")
+    key = config.keys.cmd(target)
+    link = await _open(config, opener)
+    try:
+        alive = await link.presence(None if target == "all" else [target], time.monotonic() + config.timeout_s)
+        await link.publish(key, payload)
+    finally:
+        await link.close()
+    reached = sorted(alive) if target == "all" else sorted(alive & {target})
+    print(f"{kind} revision {cmd.revision} signed by key {kid}, published on {key}; "
+          f"vehicles alive: {', '.join(map(str, reached)) or 'none'}", file=out)
+    if not reached:
+        who = "no vehicle" if target == "all" else f"vehicle {target}"
+        raise GcsFailure(f"{who} was seen alive within {config.timeout_s:g} s: the command may have reached no one")
+    return 0
+
+
+# --- report ---
+
+
+def report(mission_path: Path, state_dirs: list[Path], out_dir: Path, *, start: float | None = None,
+           end: float | None = None, add_nfz: Sequence[tuple[str, str]] = (),
+           add_threat: Sequence[tuple[str, str, float]] = (), out: TextIO | None = None) -> int:
+    """Merge the state dirs' observation logs and write the section 5.3 report into ``out_dir``."""
+    zones = [parse_no_fly_zone(messages.nfz_args(i, poly, option="--add-nfz", source="--add-nfz"), source="--add-nfz")
+             for i, poly in add_nfz]
+    zones += [parse_threat(messages.threat_args(i, poly, pen, option="--add-threat", source="--add-threat"),
+                           source="--add-threat") for i, poly, pen in add_threat]
+    mission = with_added_zones(load_mission(mission_path), zones)
+    reads = [read_observations(d) for d in state_dirs]
+    for r in reads:
+        if not r.present:
+            print(f"gcs: warning: {r.state_dir} has no observation log (that vehicle observed nothing)", file=sys.stderr)
+        if r.corrupt:
+            print(f"gcs: warning: {r.state_dir}: {r.corrupt} corrupt log lines skipped", file=sys.stderr)
+    merged, duplicates = merge(o for r in reads for o in r.observations)
+    window = choose_window(mission, merged, start, end)
+    rep = build_report(mission, merged, window, reads, duplicates, frozenset(z.id for z in zones))
+    paths = write_report(rep, out_dir)
+    m, step = rep.metrics, window.step_s
+    t_exp = "never" if m.t_exp == float("inf") else f"{m.t_exp * step:g} s"
+    print(f"{mission.name}: mission time {window.start_s:g}-{window.end_s:g} s, {m.observations} observations "
+          f"({duplicates} duplicates removed) by {len(rep.sequences)} vehicles", file=out)
+    print(f"t_exp {t_exp}, idle_worst {m.idle_worst * step:g} s, mean ECI {m.eci_mean:.4g}, "
+          f"worst ECI {m.eci_worst:.4g}, target utility mean {m.utility_mean:.4f} worst {m.utility_worst:.4f}",
+          file=out)
+    print("wrote " + ", ".join(str(p) for p in paths), file=out)
+    if m.observations == 0:
+        raise GcsFailure(f"no observation falls in mission time {window.start_s:g}-{window.end_s:g} s")
+    return 0
