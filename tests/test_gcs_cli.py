@@ -1,0 +1,312 @@
+"""The gcs commands end to end over the in-memory transport, against fake vehicles that verify signatures."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from agentd import wire
+from agentd.model.template import load_mission, parse_mission
+from agentd.security import Verifier, generate_keypair, load_verify_keys
+from agentd.testing import MemoryHub
+from agentd.transport.keys import Keys
+from gcs import commands
+from gcs.testing import FakeVehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "deploy" / "missions" / "example.yaml"
+K = Keys("demo")
+
+
+@pytest.fixture
+def key(tmp_path: Path) -> tuple[Path, Path]:
+    return generate_keypair(tmp_path / "keys")
+
+
+@pytest.fixture
+def other_key(tmp_path: Path) -> tuple[Path, Path]:
+    return generate_keypair(tmp_path / "other")
+
+
+def trusting(pub: Path) -> Verifier:
+    return Verifier(load_verify_keys(pub))
+
+
+class Ground:
+    """A hub, a sniffer that records every payload under uav/**, and an opener for the GCS."""
+
+    def __init__(self) -> None:
+        self.hub = MemoryHub()
+        self.opened = 0
+        self.heard: list[tuple[str, bytes]] = []
+        self.hub.transport("sniffer").subscribe("uav/**", lambda k, p: self.heard.append((k, p)))
+
+    def vehicle(self, vid: int, pub: Path, **kw) -> FakeVehicle:
+        return FakeVehicle(self.hub.transport(vid), K, vid, trusting(pub), **kw).start()
+
+    async def opener(self, config):
+        self.opened += 1
+        return self.hub.transport(f"gcs-{self.opened}")
+
+    async def gcs(self, *argv: str) -> tuple[int, str]:
+        out = io.StringIO()
+        rc = await commands.run(list(argv), opener=self.opener, out=out)
+        return rc, out.getvalue()
+
+
+def on_ground(body):
+    """Run ``body(ground)`` on a fresh loop with a fresh Ground; return (ground, result)."""
+    async def main():
+        g = Ground()
+        return g, await body(g)
+    return asyncio.run(main())
+
+
+# --- offline commands ---
+
+
+def test_keygen_writes_a_private_key_0600_and_prints_its_id(tmp_path, capsys):
+    assert commands.main(["keygen", str(tmp_path / "k")]) == 0
+    out = capsys.readouterr().out
+    private = tmp_path / "k" / "gcs.key"
+    assert stat.S_IMODE(os.stat(private).st_mode) == 0o600
+    kid = next(iter(load_verify_keys(tmp_path / "k" / "gcs.pub")))
+    assert f"key id {kid}" in out
+    assert commands.main(["keygen", str(tmp_path / "k")]) == 1  # never clobbers a key silently
+    assert "already exists" in capsys.readouterr().err
+    assert commands.main(["keygen", str(tmp_path / "k"), "--force"]) == 0
+
+
+def test_validate_summarises_the_mission(capsys):
+    assert commands.main(["validate", str(EXAMPLE)]) == 0
+    out = capsys.readouterr().out
+    for part in ("'example'", "8 targets", "4 vehicles", "1 no-fly zone (block-a", "1 threat (crowd",
+                 "t_w 120 s", "v0 15 m/s"):
+        assert part in out.replace("\n", " ")
+
+
+def test_usage_errors_exit_2(capsys):
+    assert commands.main([]) == 2
+    assert commands.main(["upload", str(EXAMPLE)]) == 2  # --key is required
+    assert "--key" in capsys.readouterr().err
+    assert commands.main(["--help"]) == 0
+
+
+# --- upload ---
+
+
+def test_bad_yaml_exits_2_names_file_and_path_and_sends_nothing(tmp_path, key, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(EXAMPLE.read_text().replace("position: [200, 150]", "position: [200, north]"))
+    async def go(g):
+        g.vehicle(1, key[1])
+        return await g.gcs("upload", str(bad), "--key", str(key[0]))
+
+    g, (rc, _) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"{bad}: targets[0].position" in err and "expected" in err
+    assert g.opened == 0 and g.heard == []
+
+
+def test_broken_yaml_syntax_names_the_line(tmp_path, key, capsys):
+    bad = tmp_path / "broken.yaml"
+    bad.write_text("name: x\nroi: [[0, 0], [1, 0]\n")
+    assert commands.main(["upload", str(bad), "--key", str(key[0])]) == 2
+    assert f"{bad}: invalid YAML at line" in capsys.readouterr().err
+
+
+def test_upload_is_verifiable_and_reports_which_vehicles_run_it(key, other_key):
+    async def go(g):
+        fleet = [g.vehicle(v, key[1], revision=1) for v in (1, 2, 3)]
+        stranger = g.vehicle(4, other_key[1], revision=1)  # trusts another GCS only
+        rc, out = await g.gcs("--timeout", "1.5", "upload", str(EXAMPLE), "--key", str(key[0]))
+        return rc, out, fleet, stranger
+
+    g, (rc, out, fleet, stranger) = on_ground(go)
+    assert rc == 0
+    offer = fleet[0].missions[0]
+    assert all(v.missions == [offer] for v in fleet)
+    assert parse_mission(offer.mission, source="t").targets == load_mission(EXAMPLE).targets
+    assert stranger.missions == [] and stranger.rejected == ["unknown_key"]
+    rev = offer.revision
+    for v in (1, 2, 3):
+        assert f"vehicle {v}: runs revision {rev}" in out
+    assert "vehicle 4: still on revision 1 (its verifier refused: unknown_key ×1)" in out
+    assert f"3 of 4 vehicles run revision {rev}" in out
+
+
+def test_upload_exits_1_when_no_vehicle_takes_it(key, other_key, capsys):
+    async def go(g):
+        g.vehicle(1, other_key[1])
+        return await g.gcs("--timeout", "0.6", "upload", str(EXAMPLE), "--key", str(key[0]))
+
+    g, (rc, out) = on_ground(go)
+    assert rc == 1
+    assert "0 of 4 vehicles" in out
+    assert "no vehicle took mission revision" in capsys.readouterr().err
+
+
+def test_upload_revisions_increase_so_the_vehicle_takes_each(key):
+    async def go(g):
+        v = g.vehicle(1, key[1])
+        for _ in range(2):
+            rc, _ = await g.gcs("--timeout", "0.6", "upload", str(EXAMPLE), "--key", str(key[0]))
+        return rc, v
+
+    g, (rc, v) = on_ground(go)
+    assert rc == 0 and v.rejected == []
+    assert len(v.missions) == 2 and v.missions[1].revision > v.missions[0].revision
+
+
+def test_an_older_explicit_revision_is_reported_as_ignored(key):
+    async def go(g):
+        v = g.vehicle(1, key[1], revision=1)
+        first = await g.gcs("--timeout", "0.6", "upload", str(EXAMPLE), "--key", str(key[0]))
+        second = await g.gcs("--timeout", "0.6", "upload", str(EXAMPLE), "--key", str(key[0]), "--revision", "5")
+        return first, second, v
+
+    g, ((rc1, _), (rc2, out2), v) = on_ground(go)
+    assert rc1 == 0 and rc2 == 1
+    assert v.rejected == ["replay"]
+    assert f"vehicle 1: runs a newer revision {v.missions[0].revision}; this upload was ignored" in out2
+
+
+# --- status and watch ---
+
+
+def test_status_prints_the_table_and_survives_missing_fields_and_garbage(key, capsys):
+    async def go(g):
+        g.vehicle(1, key[1], revision=9)
+        g.vehicle(2, key[1], status=lambda v: {"vehicle": 2, "counters": "odd", "position": [1.0]})
+        g.hub.transport("liar").queryable(K.status(7), lambda k, p: b"\x93not an envelope")
+        return await g.gcs("status")
+
+    g, (rc, out) = on_ground(go)
+    assert rc == 0
+    lines = out.splitlines()
+    assert lines[0] == "fleet demo: 2 vehicles; mission fake rev 9 ×1, no mission ×1"
+    header = lines[1].split()
+    assert header == ["VEHICLE", "MODE", "INTENTION", "COMMITTED", "FUEL", "POSITION", "EPOCH", "DL-MISSES",
+                      "DROPPED", "RND-TIMEOUTS", "FLAGS"]
+    assert lines[2].split() == ["1", "AUTO.MISSION", "planning", "gate", "99.5", "10,5", "@60m", "7", "1", "2", "3", "-"]
+    assert lines[3].split() == ["2"] + ["-"] * 10
+    assert "uav/demo/v/7/status: reply dropped" in capsys.readouterr().err
+
+
+def test_status_json_gives_the_raw_dicts(key):
+    async def go(g):
+        g.vehicle(3, key[1], revision=4)
+        return await g.gcs("status", "--json")
+
+    g, (rc, out) = on_ground(go)
+    doc = json.loads(out)
+    assert rc == 0 and [d["vehicle"] for d in doc] == [3] and doc[0]["counters"]["rounds_timed_out"] == 3
+
+
+def test_status_without_an_answer_exits_1(key, capsys):
+    async def go(g):
+        g.vehicle(1, key[1])  # fleet demo; we ask fleet other, with the option after the subcommand
+        return await g.gcs("status", "--fleet", "other", "--timeout", "0.3")
+
+    g, (rc, out) = on_ground(go)
+    assert rc == 1 and out.startswith("fleet other: no vehicle answered")
+    assert "no vehicle of fleet 'other' answered" in capsys.readouterr().err
+
+
+def test_watch_appends_tables_when_not_a_tty(key):
+    async def go(g):
+        g.vehicle(1, key[1])
+        return await g.gcs("watch", "--interval", "0.2", "--duration", "0.9")
+
+    g, (rc, out) = on_ground(go)
+    assert rc == 0
+    assert "\x1b[" not in out
+    assert 3 <= out.count("VEHICLE  MODE") <= 6
+
+
+# --- commands ---
+
+
+POLY = "100,100 140,100 140,150"
+
+
+@pytest.mark.parametrize("argv, addressed, kind, args", [
+    (["rtl"], "all", "rtl", {}),
+    (["hold", "--vehicle", "2"], 2, "hold", {}),
+    (["resume", "--vehicle", "all"], "all", "resume", {}),
+    (["nfz", "add", "--id", "crane", "--polygon", POLY, "--vehicle", "2"], 2, "nfz_add",
+     {"id": "crane", "polygon": [[100.0, 100.0], [140.0, 100.0], [140.0, 150.0]]}),
+    (["threat", "add", "--id", "fire", "--polygon", POLY, "--penalty", "0.2"], "all", "threat_add",
+     {"id": "fire", "polygon": [[100.0, 100.0], [140.0, 100.0], [140.0, 150.0]], "penalty": 0.2}),
+    (["goal", "weighted", "--w-time", "0.5"], "all", "goal",
+     {"kind": "weighted", "w_eci": 1.0, "w_time": 0.5, "w_threat": 0.0}),
+    (["goal", "min_threat"], "all", "goal", {"kind": "min_threat"}),
+])
+def test_commands_are_signed_and_go_to_the_addressed_vehicles(key, argv, addressed, kind, args):
+    async def go(g):
+        vs = [g.vehicle(v, key[1]) for v in (1, 2)]
+        rc, out = await g.gcs(*argv, "--key", str(key[0]))
+        return rc, out, vs
+
+    g, (rc, out, vs) = on_ground(go)
+    assert rc == 0, out
+    got = {v.vehicle: v.commands for v in vs}
+    expected_vehicles = [1, 2] if addressed == "all" else [addressed]
+    for vid, cmds in got.items():
+        if vid in expected_vehicles:
+            (key_expr, cmd), = cmds
+            assert key_expr == K.cmd(addressed) and cmd.kind == kind and cmd.args == args
+            assert cmd.target_vehicle == addressed
+        else:
+            assert cmds == []
+    assert f"published on {K.cmd(addressed)}" in out
+
+
+def test_command_to_an_absent_vehicle_exits_1(key, capsys):
+    async def go(g):
+        g.vehicle(1, key[1])
+        return await g.gcs("--timeout", "0.3", "rtl", "--vehicle", "3", "--key", str(key[0]))
+
+    g, (rc, out) = on_ground(go)
+    assert rc == 1 and "vehicles alive: none" in out
+    assert "vehicle 3 was seen alive" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["nfz", "add", "--id", "z", "--polygon", "0,0 1,x 2,2"], "--polygon: point 2"),
+    (["nfz", "add", "--id", "z", "--polygon", "0,0 10,10 10,0 0,10"], "nfz add: polygon"),
+    (["threat", "add", "--id", "z", "--polygon", POLY, "--penalty", "-2"], "threat add: penalty"),
+    (["rtl", "--vehicle", "zero"], "--vehicle"),
+    (["goal", "min_eci", "--w-eci", "2"], "--w-eci: weights apply only"),
+    (["--timeout", "-1", "rtl"], "--timeout"),
+    (["--connect", "localhost", "rtl"], "--connect"),
+])
+def test_bad_command_input_exits_2_and_opens_nothing(key, capsys, argv, message):
+    g, (rc, _) = on_ground(lambda g: g.gcs(*argv, "--key", str(key[0])))
+    assert rc == 2
+    assert message in capsys.readouterr().err
+    assert g.opened == 0 and g.heard == []
+
+
+def test_a_key_file_that_is_not_a_key_exits_2(tmp_path, capsys):
+    bogus = tmp_path / "gcs.key"
+    bogus.write_text("not a key")
+    g, (rc, _) = on_ground(lambda g: g.gcs("hold", "--key", str(bogus)))
+    assert rc == 2 and f"{bogus}: cannot load an Ed25519 private key" in capsys.readouterr().err
+    assert g.opened == 0
+
+
+def test_global_options_before_and_after_the_subcommand_combine():
+    args = commands.build_parser().parse_args(
+        ["--connect", "tcp/127.0.0.1:1", "--fleet", "a", "status", "--connect", "tcp/127.0.0.1:2", "--timeout", "2"])
+    cfg = commands.config_of(args)
+    assert cfg.fleet == "a" and cfg.timeout_s == 2.0
+    assert cfg.connect == ("tcp/127.0.0.1:1", "tcp/127.0.0.1:2")
+    assert wire.SCHEMA_VERSION == 1  # the envelope the fakes check is the current one
