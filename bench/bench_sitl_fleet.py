@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, c in enumerate(clients):
             c.sock.setblocking(False)
             sel.register(c.sock, selectors.EVENT_READ, i)
-        counts = [Counter() for _ in range(n)]
+        counts: list[Counter[str]] = [Counter() for _ in range(n)]
         last_hb: list[float | None] = [None] * n
         max_gap = [0.0] * n
         cpu0 = [cpu_seconds(pr.proc.pid) for pr in procs]  # type: ignore[union-attr]
@@ -128,15 +128,15 @@ def main(argv: list[str] | None = None) -> int:
             c.close()
         codes = [proc.stop() for proc in procs if proc.proc is not None]
 
-    per = []
+    per: list[dict[str, Any]] = []
     for i in range(n):
-        c = counts[i]
+        got = counts[i]
         per.append({
             "vehicle": i + 1,
-            "hz": {t: round(c[t] / wall, 3) for t in sorted(c)},
-            "messages_per_s": round(sum(c.values()) / wall, 2),
+            "hz": {t: round(got[t] / wall, 3) for t in sorted(got)},
+            "messages_per_s": round(sum(got.values()) / wall, 2),
             "max_heartbeat_gap_s": round(max_gap[i], 3),
-            "items_reached": c["MISSION_ITEM_REACHED"],
+            "items_reached": got["MISSION_ITEM_REACHED"],
             "cpu_percent": round(100 * (cpu1[i] - cpu0[i]) / wall, 2),
             "rss_mb": round(mem[i].get("VmRSS", 0) / 1024, 1),
             "peak_rss_mb": round(mem[i].get("VmHWM", 0) / 1024, 1),

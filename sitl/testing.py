@@ -64,6 +64,10 @@ def free_udp_ports(n: int) -> list[int]:
     return ports
 
 
+def _numbered(seq: int) -> Callable[[Any], bool]:
+    return lambda m: bool(m.seq == seq)
+
+
 class MavClient:
     """A minimal ground station: one UDP socket, pymavlink as codec, blocking waits with deadlines."""
 
@@ -162,7 +166,7 @@ class MavClient:
         items = []
         for seq in range(count):
             self.send(mavlink.MAVLink_mission_request_int_message(target, 1, seq, 0))
-            items.append(self.wait("MISSION_ITEM_INT", timeout, lambda m, s=seq: m.seq == s))
+            items.append(self.wait("MISSION_ITEM_INT", timeout, _numbered(seq)))
         self.send(mavlink.MAVLink_mission_ack_message(target, 1, mavlink.MAV_MISSION_ACCEPTED, 0))
         return items
 

@@ -20,6 +20,7 @@ import logging
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -141,7 +142,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         if self._transport is None:
             return
         for msg, dest in outgoing:
-            targets = list(self._peers) if dest is None else [dest]
+            targets = list(self._peers) if dest is None else [cast(Address, dest)]
             for addr in targets:
                 peer = self._peers.get(addr)
                 if peer is None:  # a reply to a peer we refused to learn: answer it anyway

@@ -108,6 +108,12 @@ class VehicleStatus:
 class Vehicle:
     """One kinematic MAVLink vehicle (system ``config.system_id``, component 1)."""
 
+    config: VehicleConfig
+    faults: Faults
+    flight: Flight
+    protocol: MissionProtocol
+    streams: Streams
+
     def __init__(self, config: VehicleConfig, *, now: float = 0.0) -> None:
         self.config = config
         self.faults = config.faults
@@ -204,14 +210,16 @@ class Vehicle:
         """Switch mode on a ground station's request; the MAV_RESULT."""
         f = self.flight
         on_ground = f.landed is Landed.ON_GROUND
+        rejected: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         if mode is FlightMode.TAKEOFF and (not f.armed or not on_ground):
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            return rejected
         if mode is FlightMode.MISSION and not f.items:
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            return rejected
         if mode in (FlightMode.RTL, FlightMode.LAND) and on_ground:
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            return rejected
         f.set_mode(mode)
-        return mavlink.MAV_RESULT_ACCEPTED
+        accepted: int = mavlink.MAV_RESULT_ACCEPTED
+        return accepted
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> mavlink.MAVLink_message:
         return mavlink.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0)
@@ -260,7 +268,7 @@ class Vehicle:
             return [(BUILDERS[mavlink.MAVLINK_MSG_ID_MISSION_CURRENT](self, now), BROADCAST)]
         if isinstance(event, ModeChanged):
             log.info("flight.mode vehicle=%d mode=%s reason=%s t=%.1f", sysid, event.mode.name, event.reason, now)
-            out = [(BUILDERS[mavlink.MAVLINK_MSG_ID_HEARTBEAT](self, now), BROADCAST)]
+            out: list[Outgoing] = [(BUILDERS[mavlink.MAVLINK_MSG_ID_HEARTBEAT](self, now), BROADCAST)]
             if event.reason != "command":
                 out.append((self.statustext(f"{event.mode.name}: {event.reason}"), BROADCAST))
             return out

@@ -174,13 +174,17 @@ class Flight:
 
     @property
     def mission_state(self) -> int:
+        """MISSION_CURRENT.mission_state (a MISSION_STATE value)."""
+        state: int
         if not self.items:
-            return mavlink.MISSION_STATE_NO_MISSION
-        if self.complete:
-            return mavlink.MISSION_STATE_COMPLETE
-        if self.mode is FlightMode.MISSION and self.armed and self.phase != "paused":
-            return mavlink.MISSION_STATE_ACTIVE
-        return mavlink.MISSION_STATE_PAUSED if self.started else mavlink.MISSION_STATE_NOT_STARTED
+            state = mavlink.MISSION_STATE_NO_MISSION
+        elif self.complete:
+            state = mavlink.MISSION_STATE_COMPLETE
+        elif self.mode is FlightMode.MISSION and self.armed and self.phase != "paused":
+            state = mavlink.MISSION_STATE_ACTIVE
+        else:
+            state = mavlink.MISSION_STATE_PAUSED if self.started else mavlink.MISSION_STATE_NOT_STARTED
+        return state
 
     # -- integration -------------------------------------------------------------------
 

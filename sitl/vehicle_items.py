@@ -34,6 +34,16 @@ _POSITIONAL = frozenset({NavKind.GOTO, NavKind.TAKEOFF, NavKind.LAND})
 
 SUPPORTED_COMMANDS = frozenset(_KIND)
 
+# MAV_MISSION_RESULT codes, typed (pymavlink is untyped)
+ACCEPTED: int = mavlink.MAV_MISSION_ACCEPTED
+INVALID_PARAM1: int = mavlink.MAV_MISSION_INVALID_PARAM1
+INVALID_PARAM2: int = mavlink.MAV_MISSION_INVALID_PARAM2
+INVALID_PARAM5_X: int = mavlink.MAV_MISSION_INVALID_PARAM5_X
+INVALID_PARAM6_Y: int = mavlink.MAV_MISSION_INVALID_PARAM6_Y
+INVALID_PARAM7: int = mavlink.MAV_MISSION_INVALID_PARAM7
+UNSUPPORTED: int = mavlink.MAV_MISSION_UNSUPPORTED
+UNSUPPORTED_FRAME: int = mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+
 
 def _here(item: MissionItem, kind: NavKind) -> bool:
     return kind in (NavKind.TAKEOFF, NavKind.LAND) and item.x == 0 and item.y == 0
@@ -43,26 +53,26 @@ def check_item(item: MissionItem) -> int:
     """MAV_MISSION_ACCEPTED, or the MAV_MISSION_RESULT saying what is wrong with ``item``."""
     kind = _KIND.get(item.command)
     if kind is None:
-        return mavlink.MAV_MISSION_UNSUPPORTED
+        return UNSUPPORTED
     if kind is NavKind.SPEED:
         ok = math.isfinite(item.param2) and (item.param2 > 0 or item.param2 in (-1.0, -2.0))
-        return mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_INVALID_PARAM2
+        return ACCEPTED if ok else INVALID_PARAM2
     if kind not in _POSITIONAL:
-        return mavlink.MAV_MISSION_ACCEPTED
+        return ACCEPTED
     if item.frame not in GLOBAL_FRAMES:
-        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        return UNSUPPORTED_FRAME
     if kind is NavKind.GOTO and (item.param1 < 0 or math.isinf(item.param1)):
-        return mavlink.MAV_MISSION_INVALID_PARAM1
+        return INVALID_PARAM1
     if not _here(item, kind):
         if not -90.0 <= item.lat <= 90.0:
-            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+            return INVALID_PARAM5_X
         if not -180.0 <= item.lon <= 180.0:
-            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+            return INVALID_PARAM6_Y
     if kind is NavKind.GOTO and not math.isfinite(item.z):
-        return mavlink.MAV_MISSION_INVALID_PARAM7
+        return INVALID_PARAM7
     if kind is NavKind.TAKEOFF and math.isinf(item.z):
-        return mavlink.MAV_MISSION_INVALID_PARAM7
-    return mavlink.MAV_MISSION_ACCEPTED
+        return INVALID_PARAM7
+    return ACCEPTED
 
 
 def to_nav(item: MissionItem, origin: Origin, *, home_amsl: float, default_alt: float) -> NavItem:
