@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onboard-host", default="127.0.0.1", help="host of the onboard/API link (default 127.0.0.1)")
     p.add_argument("--onboard-port", type=_port, help="where telemetry is streamed for agentd (default 14540+N)")
     p.add_argument("--no-onboard", action="store_true", help="do not stream to the onboard port")
-    p.add_argument("--gcs-port", type=_port, help="also stream to this port on --onboard-host (QGC listens on 14550)")
+    p.add_argument("--gcs-port", type=_port, help="also stream to this GCS port (QGC listens on 14550); off by default")
+    p.add_argument("--gcs-host", default="127.0.0.1", help="host of the --gcs-port output (default 127.0.0.1)")
     p.add_argument("--home", type=_triple, help="home as LAT,LON[,ALT] (default 40.85,14.27,0, or from --mission)")
     p.add_argument("--mission", metavar="FILE", help="mission template: its origin, this vehicle's home, v0, "
                    "altitude and fuel model become the defaults")
@@ -163,7 +164,7 @@ async def _serve(vehicle: Vehicle, clock: FleetClock, args: argparse.Namespace) 
     if not args.no_onboard:
         outputs.append((args.onboard_host, args.onboard_port or ONBOARD_PORT_BASE + args.id))
     if args.gcs_port:
-        outputs.append((args.onboard_host, args.gcs_port))
+        outputs.append((args.gcs_host, args.gcs_port))
     ready = asyncio.Event()
     task = asyncio.create_task(run_vehicle(vehicle, clock, bind=(args.bind_host, port), outputs=outputs,
                                            tick_hz=args.tick_hz, stop=stop, ready=ready))
