@@ -194,3 +194,17 @@ def test_shipped_acl_example_is_the_generated_one():
     body = "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("//"))
     assert json.loads(body) == fleet_acl("demo", [1, 2, 3, 4])
     make_config(DEPLOY / "peer-mtls.json5", acl_file=DEPLOY / "acl-demo.json5")  # Zenoh accepts both files
+
+
+def test_acl_cli_prints_a_whole_config_with_the_block(capsys, tmp_path):
+    from agentd.transport.acl import main
+    from agentd.transport.zenoh_transport import config_value
+
+    assert main(["--fleet", "demo", "--vehicles", "2", "--into", str(DEPLOY / "peer-mtls.json5")]) == 0
+    out = tmp_path / "vehicle-1.json5"
+    out.write_text(capsys.readouterr().out)
+    cfg = make_config(out)
+    assert config_value(cfg, "access_control/default_permission") == "deny"
+    assert config_value(cfg, "transport/link/tls/enable_mtls") is True
+    assert main(["--fleet", "demo", "--vehicles", "2"]) == 0
+    assert json.loads(capsys.readouterr().out) == fleet_acl("demo", [1, 2])

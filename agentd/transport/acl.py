@@ -14,9 +14,10 @@ of the certificate it presented over mutual TLS (``vehicle-<i>``, ``gcs``):
 - what we send (egress) within the fleet's key space is allowed: the receiver
   decides. Everything else is denied, including any remote without a known name.
 
-``python -m agentd.transport.acl --fleet demo --vehicles 4`` prints the block;
-:func:`agentd.transport.zenoh_transport.make_config` inserts such a file with
-``acl_file=``. Pasted under ``access_control:`` it works in any Zenoh config.
+``python -m agentd.transport.acl --fleet demo --vehicles 4`` prints the block
+(paste it under ``access_control:`` in any Zenoh config, or give the file to
+:func:`agentd.transport.zenoh_transport.make_config` as ``acl_file=``); with
+``--into CONFIG`` it prints that whole config with the block inserted.
 """
 
 from __future__ import annotations
@@ -73,13 +74,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fleet", required=True)
     parser.add_argument("--vehicles", type=int, required=True, help="vehicle ids 1..N")
     parser.add_argument("--gcs", action="append", default=None, help="GCS certificate common name (repeatable)")
+    parser.add_argument("--into", metavar="CONFIG", help="print this Zenoh config file with the block inserted")
     args = parser.parse_args(argv)
     try:
         block = fleet_acl(args.fleet, range(1, args.vehicles + 1), args.gcs or ["gcs"])
     except ValueError as e:
         parser.error(str(e))
-    json.dump(block, sys.stdout, indent=2)
-    sys.stdout.write("\n")
+    if args.into is None:
+        sys.stdout.write(json.dumps(block, indent=2) + "\n")
+        return 0
+    import zenoh  # only here: the block itself needs no native library
+
+    try:
+        config = zenoh.Config.from_file(args.into)
+        config.insert_json5("access_control", json.dumps(block))
+    except zenoh.ZError as e:
+        print(f"{args.into}: {e}", file=sys.stderr)
+        return 1
+    sys.stdout.write(json.dumps(json.loads(str(config)), indent=2) + "\n")
     return 0
 
 
