@@ -76,7 +76,7 @@ def test_mission_round_trip_flight_progress_and_rtl(tmp_path):
 
 def test_malformed_and_out_of_order_traffic_gets_the_right_answer_and_the_vehicle_keeps_flying(tmp_path):
     sysid = 32
-    with SitlProcess(sysid, "--home", HOME, "--speedup", "5", "--mission-capacity", "10",
+    with SitlProcess(sysid, "--home", HOME, "--speedup", "5", "--mission-capacity", "10", "--climb-rate", "10",
                      log_path=str(tmp_path / "sitl.log")) as sitl, \
             MavClient(vehicle=sitl.address) as gcs, MavClient(vehicle=sitl.address, system=42) as intruder:
         connect(gcs)
@@ -144,8 +144,9 @@ def test_malformed_and_out_of_order_traffic_gets_the_right_answer_and_the_vehicl
         assert ack().type == C.MAV_MISSION_INVALID_SEQUENCE
 
         # ... and through all of it the vehicle kept flying its mission
-        later = gcs.wait("GLOBAL_POSITION_INT", 2, lambda m: m.time_boot_ms > start.time_boot_ms + 10_000)
-        assert later.lat > start.lat + 500  # northwards, more than ~5 m
+        # 3 s climb, then north at 15 m/s: 20 mission seconds on, well over 100 m
+        later = gcs.wait("GLOBAL_POSITION_INT", 6, lambda m: m.time_boot_ms > start.time_boot_ms + 20_000)
+        assert later.lat > start.lat + 9000  # northwards, more than 100 m
         assert gcs.wait("HEARTBEAT", 2).custom_mode == (4 << 16) | (4 << 24)  # still AUTO.MISSION
         assert sitl.proc is not None and sitl.proc.poll() is None
 
