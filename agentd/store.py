@@ -54,6 +54,38 @@ class StoredMission:
     envelope: bytes | None = None
 
 
+@dataclass(frozen=True, kw_only=True)
+class LogScan:
+    """What an observation log holds: its records and what was not a record."""
+
+    records: tuple[Observation, ...]
+    intact_bytes: int  # length of the prefix made of complete lines
+    torn_tail: bool  # the file ends in a partial line: a crash mid-append, or an append under way
+    corrupt: int  # complete lines that are not valid records (skipped)
+
+
+def scan_observations(data: bytes) -> LogScan:
+    """Parse the bytes of an observation log; a record counts once its newline is there."""
+    records: list[Observation] = []
+    corrupt = 0
+    end = data.rfind(b"\n") + 1  # everything after the last newline is an unfinished append
+    for line in data[:end].split(b"\n")[:-1]:
+        try:
+            d = json.loads(line)
+            records.append(Observation(vehicle=d["vehicle"], target=d["target"], t=d["t"], seq=d["seq"]))
+        except (ValueError, KeyError, TypeError):
+            corrupt += 1
+    return LogScan(records=tuple(records), intact_bytes=end, torn_tail=end < len(data), corrupt=corrupt)
+
+
+def read_observation_log(state_dir: str | os.PathLike[str]) -> LogScan:
+    """Read another daemon's log without its lock (read-only; e.g. the GCS's report)."""
+    try:
+        return scan_observations((Path(state_dir) / OBS_FILE).read_bytes())
+    except FileNotFoundError:
+        return scan_observations(b"")
+
+
 def _fsync_dir(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
     try:
@@ -93,7 +125,7 @@ class StateStore:
             os.close(self._lock_fd)
             raise StoreError(f"state directory {self.dir} is in use by another agentd") from None
         self._obs_fd: int | None = None
-        self.torn_records = 0  # torn or corrupt log lines seen by the last load
+        self.last_scan: LogScan | None = None  # what the last load of the log found
 
     def close(self) -> None:
         """Release the directory (the log file and the lock)."""
@@ -168,40 +200,28 @@ class StateStore:
 
     # --- the observation log ---
 
-    def _scan(self) -> tuple[list[Observation], int]:
-        """Parse the log: the good records and the byte length of its intact prefix."""
-        data = self._read(OBS_FILE) or b""
-        records: list[Observation] = []
-        good_end = 0
-        self.torn_records = 0
-        pos = 0
-        while pos < len(data):
-            nl = data.find(b"\n", pos)
-            if nl < 0:  # no newline: the last append never finished
-                self.torn_records += 1
-                log.warning("store.torn_record file=%s offset=%d bytes=%d (ignored)", self.dir / OBS_FILE, pos,
-                            len(data) - pos, extra={"event": "store.torn_record"})
-                break
-            line, pos = data[pos:nl], nl + 1
-            good_end = pos
-            try:
-                d = json.loads(line)
-                records.append(Observation(vehicle=d["vehicle"], target=d["target"], t=d["t"], seq=d["seq"]))
-            except (ValueError, KeyError, TypeError) as e:
-                self.torn_records += 1
-                log.warning("store.corrupt_record file=%s offset=%d error=%s (skipped)", self.dir / OBS_FILE,
-                            good_end - len(line) - 1, e, extra={"event": "store.corrupt_record"})
-        return records, good_end
+    def _scan(self) -> LogScan:
+        """Parse the log, logging what was ignored; remembered as ``last_scan``."""
+        scan = scan_observations(self._read(OBS_FILE) or b"")
+        path = self.dir / OBS_FILE
+        if scan.torn_tail:
+            log.warning("store.torn_record file=%s offset=%d (ignored)", path, scan.intact_bytes,
+                        extra={"event": "store.torn_record"})
+        if scan.corrupt:
+            log.warning("store.corrupt_record file=%s lines=%d (skipped)", path, scan.corrupt,
+                        extra={"event": "store.corrupt_record"})
+        self.last_scan = scan
+        return scan
 
     def load_observations(self) -> list[Observation]:
         """Every acknowledged observation, in append order; a torn last line is ignored and logged."""
-        return self._scan()[0]
+        return list(self._scan().records)
 
     def _log_fd(self) -> int:
         if self._obs_fd is None:
             path = self.dir / OBS_FILE
             existed = path.exists()
-            _, good_end = self._scan()
+            good_end = self._scan().intact_bytes
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
             if os.fstat(fd).st_size > good_end:  # cut a torn tail so the next record starts on a clean line
                 os.ftruncate(fd, good_end)

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from agentd.store import OBS_FILE, StateStore, StoreError, atomic_write
+from agentd.store import OBS_FILE, StateStore, StoreError, atomic_write, read_observation_log
 from agentd.wire import Observation
 
 
@@ -112,11 +112,11 @@ def test_torn_last_line_is_ignored_then_cut_before_the_next_append(store, caplog
         f.write(b'{"vehicle":1,"target":"t3","t":4.')
     with StateStore(store.dir) as again, caplog.at_level(logging.WARNING, logger="agentd.store"):
         assert again.load_observations() == [obs(0), obs(1), obs(2)]
-        assert again.torn_records == 1
+        assert again.last_scan.torn_tail and again.last_scan.corrupt == 0
         assert any(r.event == "store.torn_record" for r in caplog.records)
         again.append_observation(obs(3))
         assert again.load_observations() == [obs(0), obs(1), obs(2), obs(3)]
-        assert again.torn_records == 0
+        assert not again.last_scan.torn_tail
     assert path.read_bytes().count(b"\n") == 4 and path.read_bytes().endswith(b"\n")
 
 
@@ -142,7 +142,17 @@ def test_a_corrupt_line_in_the_middle_is_skipped(store):
     with StateStore(store.dir) as again:
         again.append_observation(obs(1))
         assert again.load_observations() == [obs(0), obs(1)]
-        assert again.torn_records == 1
+        assert again.last_scan.corrupt == 1 and not again.last_scan.torn_tail
+
+
+def test_the_log_can_be_read_without_the_lock(store):
+    assert read_observation_log(store.dir).records == ()
+    for i in range(3):
+        store.append_observation(obs(i))
+    with open(store.dir / OBS_FILE, "ab") as f:
+        f.write(b'{"vehicle":1')  # an append under way in the owning daemon
+    scan = read_observation_log(store.dir)  # while the store still holds its lock
+    assert scan.records == (obs(0), obs(1), obs(2)) and scan.torn_tail and scan.corrupt == 0
 
 
 def test_compaction_keeps_the_latest_per_vehicle_and_target(store):
