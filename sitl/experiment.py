@@ -48,7 +48,7 @@ class ExperimentConfig:
     max_expansions: int = 48
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS:
+        if not is_scenario(self.scenario):
             raise ValueError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
         if self.runs < 1 or self.horizon < 1 or self.max_expansions < 1:
             raise ValueError("runs, horizon and max_expansions must be >= 1")
@@ -85,11 +85,27 @@ def make_strategy(name: str, problem: Problem, seed: int, config: ExperimentConf
     raise ValueError(f"unknown strategy {name!r}")
 
 
+def is_scenario(name: str) -> bool:
+    """A named scenario, or a mission template file (same targets every run, seeds vary the negotiation)."""
+    return name in SCENARIOS or name.endswith((".yaml", ".yml"))
+
+
+def scenario_problem(name: str, seed: int) -> tuple[Mission, Problem]:
+    """The mission of run ``seed`` and its planning problem (with the mission's own geometry for files)."""
+    if name in SCENARIOS:
+        mission = SCENARIOS[name](seed)
+        return mission, Problem(mission, FreeSpace())
+    from agentd.model.geometry import Geometry
+    from agentd.model.template import load_mission
+
+    mission = load_mission(name)
+    return mission, Problem(mission, Geometry.from_mission(mission))
+
+
 def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> RunOutcome:
     """Fly every strategy of ``config`` on run ``index``'s mission."""
     seed = config.seed + index
-    mission = SCENARIOS[config.scenario](seed)
-    problem = Problem(mission, FreeSpace())
+    mission, problem = scenario_problem(config.scenario, seed)
     models, horizon = problem.utility.models, config.horizon
     metrics: dict[str, dict[str, Any]] = {}
     seconds: dict[str, float] = {}
@@ -182,7 +198,7 @@ def run_experiment(config: ExperimentConfig, *, workers: int = 1, trace_first: b
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl experiment", description="Reproduce a paper experiment in the batch simulator.")
-    p.add_argument("scenario", help=f"scenario name ({', '.join(SCENARIOS)})")
+    p.add_argument("scenario", help=f"scenario name ({', '.join(SCENARIOS)}) or a mission template file (.yaml)")
     p.add_argument("--runs", type=int, default=150, help="number of seeded runs (default 150)")
     p.add_argument("--horizon", type=int, default=1000, help="steps per run (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of run 0; run i uses seed + i")
@@ -238,10 +254,19 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse's usage errors (2) and --help (0)
         return int(exc.code or 0)
-    if args.scenario not in SCENARIOS:
-        print(f"sitl experiment: unknown scenario {args.scenario!r}; known scenarios: {', '.join(SCENARIOS)}",
-              file=sys.stderr)
+    if not is_scenario(args.scenario):
+        print(f"sitl experiment: unknown scenario {args.scenario!r}; known scenarios: {', '.join(SCENARIOS)} "
+              "or a mission template file (.yaml)", file=sys.stderr)
         return 2
+    if args.scenario not in SCENARIOS:
+        from agentd.errors import MissionError
+        from agentd.model.template import load_mission
+
+        try:
+            load_mission(args.scenario)
+        except MissionError as e:
+            print(f"sitl experiment: {e}", file=sys.stderr)
+            return 2
     try:
         config = _config(parser, args)
         sweep = _positive_ints(parser, args.horizon_sweep, "--horizon-sweep") if args.horizon_sweep else None

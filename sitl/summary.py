@@ -89,7 +89,7 @@ def format_table(result: Mapping) -> str:
     rows = []
     for name, s in summaries.items():
         rows.append([name, *(_cell(s[m], fmt) for m, _, fmt in _COLUMNS), _cell(s["sim_seconds_per_run"]["mean"], ".3f")])
-    for name, p in PAPER.items():
+    for name, p in (PAPER.items() if cfg["scenario"] == "paper-5.3" else ()):
         rows.append([f"paper {name}", *(_cell(p[m], ".0f" if m in ("t_exp", "idle_worst") else fmt)
                                         for m, _, fmt in _COLUMNS), "—"])
     lines = [f"scenario {cfg['scenario']}: {cfg['runs']} runs x {cfg['horizon']} steps, seeds {cfg['seed']}.."
@@ -101,9 +101,11 @@ def format_table(result: Mapping) -> str:
             lines.append(f"note: {name} never observed some target in {s['uncovered_runs']} runs (left out of t_exp)")
     eff = result.get("efficiency")
     if eff:
+        paper = cfg["scenario"] == "paper-5.3"
         lines += ["", f"E_neg(t) = ECI_central / ECI_decentralized (eq. 13), over {eff['steps']} steps of "
-                      f"{eff['runs']} runs: mean {eff['mean']:.4f} (paper {PAPER_EFFICIENCY['mean']:.4f}), "
-                      f"min {eff['min']:.4f} (paper {PAPER_EFFICIENCY['min']:.4f})"]
+                      f"{eff['runs']} runs: mean {eff['mean']:.4f}"
+                      + (f" (paper {PAPER_EFFICIENCY['mean']:.4f})" if paper else "")
+                      + f", min {eff['min']:.4f}" + (f" (paper {PAPER_EFFICIENCY['min']:.4f})" if paper else "")]
     t = result["timing"]
     lines.append(f"wall time {t['wall_s']:.1f} s on {t['workers']} worker(s)")
     return "\n".join(lines)
