@@ -30,7 +30,8 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from agentd.errors import MissionError
-from agentd.wire import Message, MessageRejected, SIGNED_TYPES, canonical, decode_envelope, envelope_bytes, from_body, to_body
+from agentd.wire import (SIGNED_TYPES, Command, MessageRejected, MissionOffer, SignedMessage, canonical,
+                         decode_envelope, envelope_bytes, from_body, to_body)
 
 log = logging.getLogger(__name__)
 
@@ -121,12 +122,13 @@ def sign(type_: str, body: Mapping[str, Any], key: SigningKey, *, sender: str = 
     if type_ not in SIGNED_TYPES:
         raise ValueError(f"only {sorted(SIGNED_TYPES)} messages are signed, not {type_!r}")
     message = from_body(type_, dict(body))  # raises MessageRejected on a bad body: never sign garbage
+    assert isinstance(message, (MissionOffer, Command))
     return sign_message(message, key, sender=sender)
 
 
-def sign_message(message: Message, key: SigningKey, *, sender: str = "gcs") -> bytes:
+def sign_message(message: SignedMessage, key: SigningKey, *, sender: str = "gcs") -> bytes:
     """A signed envelope for an already built MissionOffer or Command."""
-    if message.TYPE not in SIGNED_TYPES:
+    if not isinstance(message, (MissionOffer, Command)):
         raise ValueError(f"{message.TYPE} messages are not signed")
     body = to_body(message)
     sig = key.private.sign(canonical(message.TYPE, body))
@@ -137,7 +139,7 @@ def sign_message(message: Message, key: SigningKey, *, sender: str = "gcs") -> b
 class Verified:
     """A message whose signature holds and whose revision is new, not yet recorded."""
 
-    message: Message
+    message: SignedMessage
     key: str
     digest: str
 
@@ -166,7 +168,7 @@ class Verifier:
         except MessageRejected as e:
             raise self._reject("malformed", str(e)) from None
         msg = env.message
-        if msg.TYPE not in SIGNED_TYPES:
+        if not isinstance(msg, (MissionOffer, Command)):
             raise self._reject("unsigned", f"{msg.TYPE} is not a signed message type")
         if env.sig is None or env.key is None or env.signed_bytes is None:
             raise self._reject("unsigned", f"{msg.TYPE} revision {msg.revision} carries no signature")
@@ -185,7 +187,7 @@ class Verifier:
             raise self._reject("replay", f"{msg.TYPE} revision {msg.revision} key {env.key} is not above {last[0]}")
         return Verified(message=msg, key=env.key, digest=digest)
 
-    def accept(self, verified: Verified) -> Message:
+    def accept(self, verified: Verified) -> SignedMessage:
         """Record a checked message in the replay guard (call once it is also acted upon)."""
         slot = (verified.key, verified.message.TYPE)
         last = self._last.get(slot)
@@ -195,7 +197,7 @@ class Verifier:
         self.counters["accepted"] += 1
         return verified.message
 
-    def verify(self, payload: bytes) -> Message:
+    def verify(self, payload: bytes) -> SignedMessage:
         """Check and record in one step: the verified message, or MessageRejected."""
         return self.accept(self.check(payload))
 

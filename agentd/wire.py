@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Literal, Mapping
 
-import msgpack
+import msgpack  # type: ignore[import-untyped]
 
 from agentd.errors import PeerProtocolError
 
@@ -105,7 +105,8 @@ def _plain(name: str, v: Any, depth: int = 0) -> Any:
 def _map(name: str, v: Any) -> dict[str, Any]:
     if not isinstance(v, Mapping):
         raise ValueError(f"{name} must be a map, got {type(v).__name__}")
-    return _plain(name, v)
+    out: dict[str, Any] = _plain(name, v)
+    return out
 
 
 def _sender(v: Any) -> int | str:
@@ -270,6 +271,7 @@ class StatusReply:
 
 
 Message = Proposal | Observation | VehicleState | MissionOffer | Command | StatusQuery | StatusReply
+SignedMessage = MissionOffer | Command
 MESSAGE_TYPES: dict[str, type] = {
     cls.TYPE: cls for cls in (Proposal, Observation, VehicleState, MissionOffer, Command, StatusQuery, StatusReply)
 }
@@ -338,7 +340,8 @@ def from_body(type_: str, body: Any) -> Message:
         raise MessageRejected("bad_field", f"{type_}: unexpected field(s) {', '.join(extra)}")
     try:
         kwargs = {n: _CONVERT_IN[n](body[n]) if n in _CONVERT_IN else body[n] for n in names}
-        return cls(**kwargs)
+        message: Message = cls(**kwargs)
+        return message
     except (ValueError, TypeError) as e:
         raise MessageRejected("bad_field", f"{type_}: {e}") from None
 
@@ -353,7 +356,8 @@ def _sort_maps(v: Any) -> Any:
 
 def canonical(type_: str, body: Mapping[str, Any]) -> bytes:
     """The bytes a signature covers: msgpack of ``[type, body]``, map keys sorted at every level."""
-    return msgpack.packb([type_, _sort_maps(body)], use_bin_type=True)
+    data: bytes = msgpack.packb([type_, _sort_maps(body)], use_bin_type=True)
+    return data
 
 
 def default_sender(msg: Message) -> int | str:
@@ -367,7 +371,7 @@ def envelope_bytes(type_: str, body: Mapping[str, Any], sender: int | str, *, si
     env: dict[str, Any] = {"v": SCHEMA_VERSION, "type": type_, "from": sender, "body": dict(body)}
     if sig is not None:
         env["sig"], env["key"] = sig, key
-    data = msgpack.packb(env, use_bin_type=True)
+    data: bytes = msgpack.packb(env, use_bin_type=True)
     if len(data) > MAX_PAYLOAD:
         raise ValueError(f"{type_} message is {len(data)} bytes, over the {MAX_PAYLOAD}-byte limit")
     return data

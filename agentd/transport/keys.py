@@ -100,7 +100,8 @@ class Keys:
         return f"{self.prefix}/gcs/mission"
 
     def cmd(self, target: int | Literal["all", "*"] = "*") -> str:
-        return f"{self.prefix}/gcs/cmd/{target if target in ('all', '*') else _vid(target)}"
+        chunk = target if target == "all" or target == "*" else _vid(target)
+        return f"{self.prefix}/gcs/cmd/{chunk}"
 
     def parse(self, key: str) -> KeyInfo | None:
         """What a concrete key of this fleet names, or None for anything else."""

@@ -197,12 +197,12 @@ class ZenohTransport:
                 self.counters["reply_errors"] += 1
                 log.info("transport.reply_failed key=%s error=%s", key, e)
             finally:
-                query.drop()
+                query.drop()  # type: ignore[no-untyped-call]
 
         def on_query(query: zenoh.Query) -> None:  # Zenoh thread
             payload = query.payload.to_bytes() if query.payload is not None else None
             if not self._post(answer, query, str(query.key_expr), payload):
-                query.drop()
+                query.drop()  # type: ignore[no-untyped-call]
 
         q = self._zcall(lambda: self.session.declare_queryable(keyexpr, zenoh.handlers.Callback(on_query)))
         decl = self._declared("queryable", keyexpr, q)
@@ -280,7 +280,7 @@ class ZenohTransport:
         self._decls.clear()
         for pub in self._publishers.values():
             try:
-                pub.undeclare()
+                pub.undeclare()  # type: ignore[no-untyped-call]
             except zenoh.ZError:
                 pass
         self._publishers.clear()
