@@ -82,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     print("demo: every process stopped")
     report = subprocess.run(
         [sys.executable, "-m", "gcs.cli", "report", "--mission", str(MISSION), "--out", str(out),
+         *(["--add-nfz", "demo-zone", NFZ] if injected else []),
          *[a for v in fleet.vehicles for a in ("--state-dir", str(fleet.state_dir(v)))]],
         capture_output=True, text=True, timeout=120)
     print(report.stdout.strip())

@@ -455,6 +455,15 @@ class Agent:
             if after is not None:
                 log.info("commitment.start target=%s t=%.3f", after, t)
 
+    async def abstain(self) -> None:
+        """Take part in this epoch without claiming anything (recalled, low on fuel, holding, not ready)."""
+        b = self.beliefs
+        if b.problem is None or b.mission is None or self.negotiator is None:
+            return
+        empty = self.keep_commitment_only() if not (b.recalled or b.low_fuel) else self.empty_itinerary()
+        for rnd in range(1, self.negotiator.n_neg + 2):
+            await self._publish_proposal(Proposal(vehicle=self.vid, epoch=b.epoch, round=rnd, itinerary=empty))
+
     async def enable(self, it: Itinerary) -> None:
         """Adopt the agreed itinerary and fly its committed visit."""
         b = self.beliefs

@@ -61,16 +61,20 @@ class FlightDirector:
         waypoints = [(p, 0.0) for p in path[1:-1]] + [(path[-1], float(t_obs))]
         items = itinerary_to_items(waypoints, origin=origin, altitude_m=self.altitude_m, speed_mps=self.speed_mps)
         seq = waypoint_seqs(items)[-1]
+        leg = Leg(target=target, path=path, items=tuple(items), target_seq=seq)
         try:
             await self.autopilot.upload_mission(items)
+            # Known before the start: a vehicle already at the target reports it reached at once.
+            self.leg = leg
             await self.autopilot.start_mission(0)
         except AutopilotError as e:
             self.counters["upload_failures"] += 1
+            if self.leg is leg:
+                self.leg = None
             log.warning("mission.upload_failed target=%s error=%s", target, e)
             return False
         self.counters["uploads"] += 1
         self.home_bound = False
-        self.leg = Leg(target=target, path=path, items=tuple(items), target_seq=seq)
         log.info("mission.uploaded target=%s waypoints=%d", target, len(waypoints))
         return True
 

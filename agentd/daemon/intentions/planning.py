@@ -31,6 +31,8 @@ class Planning:
     async def run(self, reaction: Reaction, deadline: float) -> str:
         a = self.agent
         if not a.can_plan():
+            if reaction.event.kind is EventKind.EPOCH:
+                await a.abstain()  # answer the rounds with an empty proposal: peers need not wait for us
             return "done"
         if reaction.event.kind is EventKind.EPOCH and "outcome" not in reaction.data:
             reaction.data["outcome"] = await a.negotiate(reaction, deadline)
