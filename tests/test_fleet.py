@@ -13,12 +13,16 @@ from __future__ import annotations
 import asyncio
 import math
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
+from shapely.geometry import LineString, Polygon
 
-from sitl.geo import enu_to_geo
+from agentd.security import generate_keypair
+from sitl.geo import enu_to_geo, geo_to_enu
 from agentd.model.template import load_mission
 from sitl.fleet import Fleet, query_status
 from sitl.testing import MavClient
@@ -60,9 +64,18 @@ def commitment_intervals(fleet: Fleet, now: float) -> dict[str, list[tuple[float
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory: pytest.TempPathFactory):
-    f = Fleet(mission=MISSION, workdir=tmp_path_factory.mktemp("fleet"), vehicles=[1, 2, 3, 4], speedup=SPEEDUP)
+    work = tmp_path_factory.mktemp("fleet")
+    generate_keypair(work / "keys", "gcs")
+    generate_keypair(work / "keys", "intruder")
+    f = Fleet(mission=MISSION, workdir=work, vehicles=[1, 2, 3, 4], speedup=SPEEDUP, trusted_keys=work / "keys" / "gcs.pub")
     with f:
         yield f
+
+
+def gcs(fleet: Fleet, *args: str) -> subprocess.CompletedProcess[str]:
+    connect = [a for v in fleet.vehicles for a in ("--connect", fleet.endpoint(v))]
+    return subprocess.run([sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, *connect, *args],
+                          capture_output=True, text=True, timeout=60)
 
 
 def test_every_target_visited_and_never_committed_twice(fleet: Fleet) -> None:
@@ -110,6 +123,52 @@ def test_autopilot_mission_matches_the_agreed_plan(fleet: Fleet) -> None:
             checked += 1
         time.sleep(0.5)
     assert checked == len(fleet.vehicles), "not every vehicle's autopilot mission could be checked"
+
+
+ZONE = [(300.0, 430.0), (380.0, 430.0), (380.0, 470.0), (300.0, 470.0)]
+
+
+def test_forged_commands_are_rejected_and_change_nothing(fleet: Fleet) -> None:
+    keys = fleet.workdir / "keys"
+    r = gcs(fleet, "rtl", "--vehicle", "all", "--key", str(keys / "intruder.key"))
+    assert r.returncode == 0, r.stderr  # the GCS side cannot know; the vehicles must refuse it
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:
+        st = status(fleet)
+        if len(st) == 4 and all(s["counters"].get("rejected_gcs", 0) >= 1 for s in st.values()):
+            break
+        time.sleep(0.5)
+    assert all(s["counters"]["rejected_gcs"] >= 1 for s in st.values()), {v: s["counters"] for v, s in st.items()}
+    assert not any(s["recalled"] or s["mode"] == "AUTO.RTL" for s in st.values())
+    assert "security.rejected reason=unknown_key" in fleet.log("agentd-1")
+
+
+def test_a_new_no_fly_zone_is_flown_around(fleet: Fleet) -> None:
+    mission = load_mission(MISSION)
+    keys = fleet.workdir / "keys"
+    polygon = " ".join(f"{x:g},{y:g}" for x, y in ZONE)
+    r = gcs(fleet, "nfz", "add", "--id", "crane", "--polygon", polygon, "--key", str(keys / "gcs.key"))
+    assert r.returncode == 0, r.stderr
+    zone = Polygon(ZONE)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not all(
+            "constraint.added kind=nfz id=crane" in fleet.log(f"agentd-{v}") for v in fleet.vehicles):
+        time.sleep(0.5)
+    assert all("constraint.added kind=nfz id=crane" in fleet.log(f"agentd-{v}") for v in fleet.vehicles)
+    time.sleep(1.0)  # Safe-Path reroutes within one reaction
+    legs = 0
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and legs < 8:
+        for vid, st in status(fleet).items():
+            wps = [geo_to_enu(mission.origin, x / 1e7, y / 1e7) for x, y, *_ in st["mavlink_mission"]]
+            if st["position"] and wps:
+                # the uploaded path between its waypoints (the first corners may already be behind the vehicle)
+                points = [tuple(w) for w in wps] if len(wps) > 1 else [tuple(st["position"]), tuple(wps[0])]
+                leg = LineString(points)
+                assert not leg.crosses(zone) and not leg.within(zone), f"vehicle {vid} flies through the new zone"
+                legs += 1
+        time.sleep(0.5)
+    assert legs >= 8
 
 
 def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:

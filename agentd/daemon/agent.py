@@ -291,6 +291,9 @@ class Agent:
                 continue
             if isinstance(p, MissionAccepted):
                 self._new_mission()
+            elif isinstance(p, (NewNoFlyZone, NewThreat)):
+                zone = p.zone if isinstance(p, NewNoFlyZone) else p.threat
+                log.info("constraint.added kind=%s id=%s", "nfz" if isinstance(p, NewNoFlyZone) else "threat", zone.id)
             for ev in events:
                 if ev.kind in REACTING:
                     asyncio.create_task(self.scheduler.react(ev, data={"arrived": arrived}))
