@@ -77,11 +77,20 @@ class Beliefs:
         return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle)
 
     def fuel_threshold(self) -> float:
-        """f_min plus the reserve to fly home from here."""
+        """The safety threshold: f_min plus the fuel to visit the cheapest target and still get home.
+
+        Below it no visit is possible with the reserve the planner keeps, so the
+        vehicle can do nothing useful but return (section 3.4's home itinerary).
+        """
         assert self.mission is not None and self.geometry is not None and self.position is not None
+        assert self.problem is not None
         fuel = self.mission.fuel
-        home = self.mission.home(self.vehicle)
-        return fuel.f_min + fuel.burn_per_m * self.geometry.distance(self.position, home)
+        here = self.geometry.nearest_free(self.position)
+        home_m = self.problem.home_m[self.vehicle]
+        legs = [(self.geometry.distance(here, p), home_m[k]) for k, p in enumerate(self.problem.positions)]
+        # the target the vehicle sits on does not count: the planner never re-picks it at once
+        cheapest = min((d + h for d, h in legs if d > 1.0), default=0.0)
+        return fuel.f_min + fuel.burn_per_m * cheapest
 
     def observe(self, target: str, t: float) -> bool:
         """Record an observation (any vehicle's) completed at mission time ``t``; True if it is news."""
@@ -130,10 +139,10 @@ def _telemetry(b: Beliefs, p: TelemetryUpdate, t: float) -> list[Event]:
     if tel.fuel is not None:
         b.fuel = tel.fuel
         if b.mission is not None and b.position is not None and b.mission.fuel.burn_per_m > 0:
-            low = tel.fuel < b.fuel_threshold()
-            if low != b.low_fuel:
-                b.low_fuel = low
-                events.append(Event(kind=EventKind.FUEL_LEVEL, t=t, detail="low" if low else "ok"))
+            # Sticky: a vehicle sent home for fuel does not turn back when home gets closer.
+            if not b.low_fuel and tel.fuel < b.fuel_threshold():
+                b.low_fuel = True
+                events.append(Event(kind=EventKind.FUEL_LEVEL, t=t, detail=f"low ({tel.fuel:.1f})"))
     return events
 
 
