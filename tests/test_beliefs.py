@@ -1,0 +1,92 @@
+"""Belief revision: the lookup table maps each perception to its belief change and its Table 4-2 event."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from agentd.autopilot import Telemetry
+from agentd.daemon.beliefs import REVISION_TABLE, Beliefs, install_mission, revise
+from agentd.daemon.perceptions import (EpochTick, EventKind, MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand,
+                                       PeerObservation, PeerPresence, Perception, TelemetryUpdate)
+from agentd.model.mission import FuelConfig, NoFlyZone, Threat
+from agentd.model.template import load_mission
+from agentd.wire import Command, Observation
+
+MISSION = load_mission(Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml")
+
+
+def beliefs() -> Beliefs:
+    b = Beliefs(vehicle=1)
+    install_mission(b, 1, MISSION, now=10.0)
+    b.position = (30.0, 30.0)
+    return b
+
+
+def test_every_perception_type_has_a_rule() -> None:
+    assert set(REVISION_TABLE) == set(Perception.__args__)  # type: ignore[attr-defined]
+
+
+def test_mission_installs_a_fresh_idleness_picture() -> None:
+    b = Beliefs(vehicle=1)
+    events = revise(b, MissionAccepted(revision=3, mission=MISSION), 42.0)
+    assert [e.kind for e in events] == [EventKind.COMMAND]
+    assert b.revision == 3 and b.last_obs == [42] * len(MISSION.targets)
+
+
+def test_telemetry_updates_position_and_raises_fuel_level_once() -> None:
+    b = beliefs()
+    b.mission = replace(MISSION, fuel=FuelConfig(capacity=100.0, burn_per_m=0.1, f_min=10.0))
+    events = revise(b, TelemetryUpdate(telemetry=Telemetry(east=30.0, north=30.0, fuel=90.0)), 11.0)
+    assert b.position == (30.0, 30.0) and b.fuel == 90.0 and events == []
+    events = revise(b, TelemetryUpdate(telemetry=Telemetry(east=30.0, north=30.0, fuel=20.0)), 12.0)
+    assert [e.kind for e in events] == [EventKind.FUEL_LEVEL] and b.low_fuel
+    assert revise(b, TelemetryUpdate(telemetry=Telemetry(east=30.0, north=30.0, fuel=19.0)), 13.0) == []
+
+
+def test_new_no_fly_zone_and_threat_rebuild_the_geometry_and_keep_idleness() -> None:
+    b = beliefs()
+    b.last_obs[0] = 99
+    zone = NoFlyZone(id="z", polygon=((300.0, 430.0), (380.0, 430.0), (380.0, 470.0), (300.0, 470.0)))
+    events = revise(b, NewNoFlyZone(zone=zone), 20.0)
+    assert [e.kind for e in events] == [EventKind.NO_FLY_ZONE]
+    assert not b.geometry.is_free((340.0, 450.0)) and b.last_obs[0] == 99
+    threat = Threat(id="h", polygon=((0.0, 0.0), (50.0, 0.0), (50.0, 50.0), (0.0, 50.0)), penalty=1.0)
+    assert [e.kind for e in revise(b, NewThreat(threat=threat), 21.0)] == [EventKind.THREAT]
+    assert b.geometry.exposure(((10.0, 10.0), (40.0, 10.0))) == pytest.approx(30.0)
+
+
+def test_commands_change_the_desires() -> None:
+    b = beliefs()
+
+    def cmd(what: str, **args) -> OperatorCommand:
+        return OperatorCommand(command=Command(revision=1, target_vehicle="all", kind=what, args=args, issued_at=0.0))
+
+    revise(b, cmd("rtl"), 1.0)
+    assert b.recalled
+    revise(b, cmd("resume"), 2.0)
+    assert not b.recalled
+    revise(b, cmd("goal", kind="min_threat"), 3.0)
+    assert b.goal.kind.value == "min_threat"
+
+
+def test_observations_from_peers_only_move_idleness_forward() -> None:
+    b = beliefs()
+    k = 2
+    tid = MISSION.targets[k].id
+    revise(b, PeerObservation(observation=Observation(vehicle=2, target=tid, t=50.0, seq=0)), 50.0)
+    assert b.last_obs[k] == 50
+    revise(b, PeerObservation(observation=Observation(vehicle=3, target=tid, t=40.0, seq=0)), 51.0)
+    assert b.last_obs[k] == 50
+    assert not b.observe("no-such-target", 60.0)
+
+
+def test_presence_and_epochs() -> None:
+    b = beliefs()
+    revise(b, PeerPresence(vehicle=2, alive=True), 1.0)
+    revise(b, PeerPresence(vehicle=3, alive=True), 1.0)
+    revise(b, PeerPresence(vehicle=3, alive=False), 2.0)
+    assert b.alive_peers() == {2}
+    assert [e.kind for e in revise(b, EpochTick(epoch=7), 14.0)] == [EventKind.EPOCH] and b.epoch == 7
