@@ -171,6 +171,36 @@ def test_a_new_no_fly_zone_is_flown_around(fleet: Fleet) -> None:
     assert legs >= 8
 
 
+async def _publish_garbage(fleet: Fleet) -> None:
+    from agentd.transport.keys import Keys
+    from agentd.transport.zenoh_transport import ZenohTransport, make_config
+
+    keys = Keys(fleet.fleet)
+    t = await ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"],
+                                              connect=[fleet.endpoint(v) for v in fleet.vehicles]))
+    try:
+        await asyncio.sleep(1.0)  # let the session meet its peers
+        for payload in (b"\xc1garbage", b"", b"\x93\x01\x02\x03", b"\x80" * 100):
+            await t.publish(keys.proposal(9), payload)
+            await t.publish(keys.obs(9), payload)
+            await t.publish(keys.mission(), payload)
+        await asyncio.sleep(0.5)
+    finally:
+        await t.close()
+
+
+def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None:
+    before = {v: s["counters"] for v, s in status(fleet).items()}
+    asyncio.run(_publish_garbage(fleet))
+    after = status(fleet)
+    assert set(after) == set(fleet.vehicles), "a daemon died of garbage"
+    for vid, st in after.items():
+        c, b = st["counters"], before[vid]
+        assert c["dropped_messages"] >= b["dropped_messages"] + 8, (vid, c)
+        assert c["rejected_gcs"] > b["rejected_gcs"], (vid, c)
+    assert "message.dropped kind=proposal" in fleet.log("agentd-1")
+
+
 def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:
     vid = fleet.vehicles[-1]
     before = status(fleet)[vid]["counters"]["observations_published"]
