@@ -111,8 +111,8 @@ def test_autopilot_mission_matches_the_agreed_plan(fleet: Fleet) -> None:
                 except AssertionError:
                     continue  # the daemon was uploading at that moment: try again
             after = status(fleet)[vid]
-            if after["mavlink_target"] != committed:
-                continue  # the plan moved on meanwhile
+            if after["mavlink_target"] != committed or after["mavlink_mission"] != st["mavlink_mission"]:
+                continue  # the plan moved on (or was re-uploaded) while we downloaded: sample again
             waypoints = [it for it in items if it.command == 16]
             assert [[w.x, w.y] for w in waypoints] == [[m[0], m[1]] for m in after["mavlink_mission"]]
             lat, lon = enu_to_geo(mission.origin, *positions[committed])
