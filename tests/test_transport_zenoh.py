@@ -44,6 +44,18 @@ async def until(cond, timeout: float) -> float:
     return time.monotonic() - t0
 
 
+async def propagated(src: ZenohTransport, dst: ZenohTransport) -> None:
+    """Wait until ``src`` knows every declaration ``dst`` made so far (a peer's declarations arrive in order)."""
+    got: list[bytes] = []
+    probe = dst.subscribe("ztest/probe", lambda k, p: got.append(p))
+    t0 = time.monotonic()
+    while not got:
+        assert time.monotonic() - t0 < 5.0, "declarations did not propagate"
+        await src.publish("ztest/probe", b"?")
+        await asyncio.sleep(0.02)
+    probe.close()
+
+
 async def close_all(ts):
     for t in ts:
         await t.close()
@@ -79,13 +91,14 @@ def test_pubsub_handlers_run_on_the_loop():
             got.append((key, payload))
 
         b.subscribe(K.obs(), on_obs)
-        await asyncio.sleep(0.2)  # let the subscription propagate
+        await propagated(a, b)
+        delivered = b.counters["delivered"]
         for i in range(20):
             await a.publish(K.obs(1), bytes([i]) * 1000)
         await until(lambda: len(got) == 20, 3.0)
         assert [p[0] for _, p in got] == list(range(20))  # in order
         assert {k for k, _ in got} == {K.obs(1)}
-        assert b.counters["delivered"] == 20 and a.counters["published"] == 20
+        assert b.counters["delivered"] - delivered == 20
         await close_all([a, b])
     run(main())
 
@@ -100,7 +113,7 @@ def test_handler_exceptions_do_not_break_delivery(caplog):
 
         b.subscribe(K.proposal(), explode)
         b.subscribe(K.proposal(), lambda k, p: good.append(p))
-        await asyncio.sleep(0.2)
+        await propagated(a, b)
         await a.publish(K.proposal(1), b"\xc1 garbage")
         await a.publish(K.proposal(1), b"fine")
         await until(lambda: len(good) == 2, 3.0)
@@ -128,7 +141,8 @@ def test_queryable_replies_are_computed_on_the_loop():
         c.queryable(K.status(3), lambda k, p: None)  # declines
         a.queryable(K.mission(), lambda k, p: b"mission-from-1")
         b.queryable(K.mission(), lambda k, p: 1 / 0)  # broken handler: counted, no reply
-        await asyncio.sleep(0.3)
+        await propagated(c, a)
+        await propagated(c, b)
         t0 = time.monotonic()
         replies = await c.query(K.status(), timeout=1.0, payload=b"?")
         assert time.monotonic() - t0 < 0.9  # completes once every queryable is done, not at the timeout
@@ -186,10 +200,12 @@ def test_overflow_is_bounded_and_counted():
         b.max_pending = 5
         got = []
         b.subscribe(K.obs(), lambda k, p: got.append(p))
-        await asyncio.sleep(0.2)
+        await propagated(a, b)
         for i in range(200):  # publish without yielding: b's loop cannot drain meanwhile
             await a.publish(K.obs(1), b"x")
-        time.sleep(0.3)  # block the loop while samples arrive on Zenoh threads
+        t0 = time.monotonic()  # block the loop until every sample has reached the transport on Zenoh threads
+        while b._pending + b.counters["overflow_dropped"] < 200 and time.monotonic() - t0 < 5.0:
+            time.sleep(0.01)
         await until(lambda: len(got) + b.counters["overflow_dropped"] == 200, 3.0)
         assert b.counters["overflow_dropped"] > 0 and len(got) >= 5
         await close_all([a, b])

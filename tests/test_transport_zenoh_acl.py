@@ -96,12 +96,15 @@ async def spoof_attempts(v1: ZenohTransport, v2: ZenohTransport, gcs: ZenohTrans
     v2.queryable(K.status(2), lambda k, p: b"status-2")
     v2.queryable(K.status(1), lambda k, p: b"forged-status-1")
     v2.queryable(K.mission(), lambda k, p: b"signed-mission-copy")
-    await asyncio.sleep(0.5)
-    await v2.publish(K.state(2), b"own")
-    await v2.publish(K.state(1), b"forged")
-    await v2.publish(K.cmd("all"), b"forged-cmd")
-    await gcs.publish(K.cmd("all"), b"gcs-cmd")
-    await until(lambda: (K.state(2), b"own") in got, 2.0)
+    t0 = time.monotonic()
+    while not {(K.state(2), b"own"), (K.cmd("all"), b"gcs-cmd")} <= set(got) and time.monotonic() - t0 < 5.0:
+        # again until the legitimate ones arrive: by then v1's subscription has reached both publishers
+        await v2.publish(K.state(2), b"own")
+        await v2.publish(K.state(1), b"forged")
+        await v2.publish(K.cmd("all"), b"forged-cmd")
+        await gcs.publish(K.cmd("all"), b"gcs-cmd")
+        await asyncio.sleep(0.05)
+    await until(lambda: K.alive(2) in alive, 2.0)
     await asyncio.sleep(0.3)
     return {"got": sorted(got), "alive": set(alive),  # copies: closing the peers later changes the live ones
             "status": sorted(await v1.query(K.status(), timeout=1.0)),

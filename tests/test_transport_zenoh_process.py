@@ -62,18 +62,24 @@ def test_two_peer_processes():
                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL))
         await until(lambda: alive == {K.alive(1), K.alive(2)}, 15.0)
 
-        echoes: dict[bytes, float] = {}
-        me.subscribe(K.obs(), lambda k, p: echoes.setdefault(p, time.perf_counter()))
-        await asyncio.sleep(0.3)
+        echoes: dict[tuple[str, bytes], float] = {}
+        me.subscribe(K.obs(), lambda k, p: echoes.setdefault((k, p), time.perf_counter()))
+        t0 = time.monotonic()
+        while {k for k, _ in echoes} != {K.obs(1), K.obs(2)}:  # until both children know our subscription
+            assert time.monotonic() - t0 < 10.0, "children never echoed"
+            await me.publish(K.proposal(0), b"probe")
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(0.2)  # let late probe echoes drain
+        echoes.clear()
         sent = {}
         for i in range(30):
             payload = b"%04d" % i + b"x" * 1000
             sent[payload] = time.perf_counter()
             await me.publish(K.proposal(0), payload)
             await asyncio.sleep(0.005)
-        await until(lambda: len(echoes) == 30, 5.0)
-        rtt = sorted(echoes[p] - sent[p] for p in sent)
-        print(f"cross-process echo round trip: p50 {rtt[15] * 1e3:.2f} ms, max {rtt[-1] * 1e3:.2f} ms")
+        await until(lambda: len(echoes) == 60, 5.0)  # every proposal echoed by both children
+        rtt = sorted(t - sent[p] for (_, p), t in echoes.items())
+        print(f"cross-process echo round trip: p50 {rtt[30] * 1e3:.2f} ms, max {rtt[-1] * 1e3:.2f} ms")
 
         replies = await me.query(K.status(), timeout=2.0)
         assert sorted(replies) == [(K.status(1), b"status-1"), (K.status(2), b"status-2")]
