@@ -94,3 +94,16 @@ def test_missing_intention_implementation_is_refused() -> None:
     net = default_network(deadline=1.0, tick_s=0.01, br_time=0.01, safe_path=0.01, broker=0.01, planning=0.1)
     with pytest.raises(ValueError, match="no implementation"):
         Scheduler(net, {}, TimingMonitor(net))
+
+
+class Broken(Scripted):
+    async def run(self, reaction: Reaction, deadline: float) -> str:
+        raise RuntimeError("a bug in an intention")
+
+
+def test_a_failing_intention_is_counted_and_the_reaction_completes() -> None:
+    sched, intentions, _ = make(planning_s=0.0)
+    sched.intentions["Planning"] = Broken("Planning", 0.0, "done")
+    reaction = asyncio.run(sched.react(event()))
+    assert sched.counters["intention_failures"] == 1
+    assert reaction.path[-1] == ("Broker", "valid")

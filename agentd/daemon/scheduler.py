@@ -61,7 +61,7 @@ class Scheduler:
         self.monitor = monitor
         self._time = time
         self._lock = asyncio.Lock()
-        self.counters = {"reactions": 0, "cuts": 0, "deadline_misses": 0}
+        self.counters = {"reactions": 0, "cuts": 0, "deadline_misses": 0, "intention_failures": 0}
         self.active: str = "idle"
 
     def now(self) -> float:
@@ -97,6 +97,10 @@ class Scheduler:
                 self.counters["cuts"] += 1
                 outcome = intention.cut(reaction)
                 log.info("intention.cut intention=%s budget_s=%.3f", name, net.budget_s(name))
+            except Exception:  # noqa: BLE001 - our bug: keep the agent alive, count it, show it
+                self.counters["intention_failures"] += 1
+                log.exception("intention.failed intention=%s event=%s", name, reaction.event.kind.value)
+                outcome = intention.cut(reaction)
             finally:
                 self.active = "idle"
             self.monitor.record(name, self.now() - started)
