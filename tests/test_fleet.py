@@ -218,3 +218,4 @@ def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:
     assert st.get("mission") == "example" and st.get("revision") == 1, st
     assert st["counters"]["observations_published"] > before, "the restarted daemon did not fly on"
     assert "agent.started" in fleet.log(f"agentd-{vid}")
+    assert "store.resumed observations=" in fleet.log(f"agentd-{vid}")

@@ -90,6 +90,7 @@ class Agent:
                                          "observations_published": 0, "missions_accepted": 0}
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
+        self._seen_obs: set[tuple[int, int]] = set()
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
         self._decls: list[Any] = []
@@ -113,10 +114,18 @@ class Agent:
         if self.config.mission is not None and (self.beliefs.mission is None or self.config.mission.revision > self.beliefs.revision):
             self._accept(self.config.mission.revision, self.config.mission)
             self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
-        if self.beliefs.mission is not None:
-            for obs in self.store.load_observations():
-                self.beliefs.observe(obs.target, obs.t)
-                self._obs_seq = max(self._obs_seq, obs.seq + 1) if obs.vehicle == self.vid else self._obs_seq
+        observations = self.store.load_observations()
+        if self.beliefs.mission is not None and observations:
+            # Resume the idleness picture: the mission began no later than the first logged observation.
+            b = self.beliefs
+            first = int(min(o.t for o in observations) // b.mission.step_s)
+            b.last_obs = [min(v, first) for v in b.last_obs]
+            for obs in observations:
+                b.observe(obs.target, obs.t)
+                self._seen_obs.add((obs.vehicle, obs.seq))
+                if obs.vehicle == self.vid:
+                    self._obs_seq = max(self._obs_seq, obs.seq + 1)
+            log.info("store.resumed observations=%d", len(observations))
         k, t = self.keys, self.transport
         self._decls += [
             t.subscribe(k.proposal(), self._on_proposal),
@@ -199,7 +208,10 @@ class Agent:
                 raise PeerProtocolError("not an observation")
         except PeerProtocolError as e:
             return self._drop("observation", e)
-        if msg.vehicle != self.vid:
+        if msg.vehicle != self.vid and (msg.vehicle, msg.seq) not in self._seen_obs:
+            # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
+            self._seen_obs.add((msg.vehicle, msg.seq))
+            self.store.append_observation(msg)
             self.queue.put_nowait(PeerObservation(observation=msg))
 
     def _on_state(self, key: str, payload: bytes) -> None:
