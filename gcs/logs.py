@@ -10,13 +10,12 @@ too, so merging several directories dedupes by ``(vehicle, target, t)``.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from agentd.store import OBS_FILE
+from agentd.store import OBS_FILE, scan_observations
 from agentd.wire import Observation
 from gcs.errors import UsageError
 
@@ -44,16 +43,9 @@ def read_observations(state_dir: str | os.PathLike[str]) -> LogRead:
         return LogRead(state_dir=d, observations=(), corrupt=0, in_progress=False, present=False)
     except OSError as e:
         raise UsageError("--state-dir", f"cannot read {d / OBS_FILE}: {e.strerror}") from None
-    lines = data.split(b"\n")
-    tail = lines.pop()  # b"" when the file ends with a newline
-    records, corrupt = [], 0
-    for line in lines:
-        try:
-            r = json.loads(line)
-            records.append(Observation(vehicle=r["vehicle"], target=r["target"], t=r["t"], seq=r["seq"]))
-        except (ValueError, KeyError, TypeError):
-            corrupt += 1
-    return LogRead(state_dir=d, observations=tuple(records), corrupt=corrupt, in_progress=bool(tail), present=True)
+    scan = scan_observations(data)  # the store's own parser: one format, one reader
+    return LogRead(state_dir=d, observations=scan.records, corrupt=scan.corrupt, in_progress=scan.torn_tail,
+                   present=True)
 
 
 def merge(observations: Iterable[Observation]) -> tuple[list[Observation], int]:

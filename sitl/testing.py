@@ -20,6 +20,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.fleet import free_udp_ports
+
 Address = tuple[str, int]
 
 
@@ -49,19 +51,6 @@ def wire(msg: mavlink.MAVLink_message, system: int = 255, component: int = 190) 
     """``msg`` after a trip over the wire from ``system``/``component``."""
     (decoded,) = decode(encode(msg, system, component))
     return decoded
-
-
-def free_udp_ports(n: int) -> list[int]:
-    """``n`` distinct UDP ports on 127.0.0.1 that were free a moment ago."""
-    socks, ports = [], []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-        ports.append(s.getsockname()[1])
-    for s in socks:
-        s.close()
-    return ports
 
 
 def _numbered(seq: int) -> Callable[[Any], bool]:
