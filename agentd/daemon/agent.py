@@ -82,7 +82,7 @@ class Agent:
                                              "Planning": Planning(self), "Broker": Broker(self)}, self.monitor)
         self.negotiator: Negotiator | None = None
         self.driver = NegotiationDriver(self.vid, None, self.inbox, self._publish_proposal,  # type: ignore[arg-type]
-                                        round_timeout=config.round_timeout_s, plan_cut=config.plan_cut_s,
+                                        round_timeout=config.round_timeout_s or 0.2, plan_cut=config.plan_cut_s,
                                         slowdown_s=config.planner_slowdown_s)
         self.flight = FlightDirector(autopilot, clock, altitude_m=0.0, speed_mps=1.0, on_observed=self._observed)
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
@@ -356,6 +356,7 @@ class Agent:
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
         self.negotiator = Negotiator(b.problem, self.vid, rng=rng, max_expansions=self.config.max_expansions)
         self.driver.negotiator = self.negotiator
+        self.driver.round_timeout = self.config.round_timeout_s or b.mission.dsa.round_timeout_s
         self.autopilot.origin = b.mission.origin
         self.flight.altitude_m = b.mission.altitude_m
         self.flight.speed_mps = b.mission.v0

@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Planning budget, seconds; default: the largest the timing analysis (SPIN) proves safe. "
                         "An unsafe value is refused at startup.")
     p.add_argument("--tick", type=float, default=0.01, help="time granularity of the timing model, seconds")
-    p.add_argument("--round-timeout", type=float, default=0.15, help="longest wait for the peers' proposals of a round, seconds")
+    p.add_argument("--round-timeout", type=float, default=None,
+                   help="longest wait for the peers' proposals of a round, seconds (default: the mission's dsa.round_timeout_s)")
     p.add_argument("--max-expansions", type=int, default=48, help="node budget of one planning call")
     p.add_argument("--seed", type=int, default=0, help="seed of the negotiation's random choices")
     p.add_argument("--planner-slowdown", type=float, default=0.0, help=argparse.SUPPRESS)

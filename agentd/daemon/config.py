@@ -32,7 +32,7 @@ class DaemonConfig:
     planning_s: float | None = None  # None: the largest budget the timing analysis proves safe
     tick_s: float = 0.05
     # negotiation and planning
-    round_timeout_s: float = 0.15
+    round_timeout_s: float | None = None  # None: the mission's dsa.round_timeout_s
     plan_cut_s: float = 0.05
     max_expansions: int = 48
     margin_s: float = 0.01  # head-room kept before an intention's deadline
@@ -46,7 +46,7 @@ class DaemonConfig:
     def __post_init__(self) -> None:
         if not 1 <= self.vehicle_id <= 255:
             raise ValueError(f"--id must be a MAVLink system id in 1..255, got {self.vehicle_id}")
-        for name in ("speedup", "deadline_s", "round_timeout_s", "plan_cut_s", "tick_s", "state_period_s"):
+        for name in ("speedup", "deadline_s", "plan_cut_s", "tick_s", "state_period_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
@@ -54,6 +54,8 @@ class DaemonConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.round_timeout_s is not None and not (math.isfinite(self.round_timeout_s) and self.round_timeout_s > 0):
+            raise ValueError(f"--round-timeout must be > 0 s, got {self.round_timeout_s}")
         if self.planning_s is not None and not (math.isfinite(self.planning_s) and self.planning_s > 0):
             raise ValueError(f"planning budget must be > 0 s, got {self.planning_s}")
         if self.on_exit not in ("hold", "rtl"):
