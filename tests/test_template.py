@@ -354,7 +354,7 @@ def test_shipped_missions_load_and_round_trip(name: str) -> None:
 def test_example_mission_is_the_demo_shape() -> None:
     m = load_mission(MISSIONS / "example.yaml")
     assert len(m.targets) == 8 and len(m.vehicles) == 4 and len(m.no_fly_zones) == 1 and len(m.threats) == 1
-    assert m.v0 == 15 and m.step_s == 1 and m.t_w == 120
+    assert m.v0 == 15 and m.step_s == 1 and m.t_w == 60
 
 
 def test_paper_mission_is_the_seeded_draw() -> None:

@@ -35,7 +35,7 @@ vehicles:
 v0: 15.0        # m/s cruise speed
 step_s: 1.0     # one planning step is one second
 t_obs: 2.0      # seconds spent observing a target
-t_w: 120.0      # planning window
+t_w: 60.0       # planning window: about (targets / vehicles) legs, so itineraries do not claim every target
 epoch_s: 2.0    # the fleet renegotiates every 2 s
 beta: 0.8
 
