@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 MISSION_FILE = "mission.msgpack"
 COUNTERS_FILE = "counters.json"
 GUARD_FILE = "replay_guard.json"
+CONSTRAINTS_FILE = "constraints.json"
 OBS_FILE = "observations.jsonl"
 
 
@@ -197,6 +198,18 @@ class StateStore:
 
     def load_replay_guard(self) -> dict[str, Any]:
         return self._load_json(GUARD_FILE)
+
+    def save_constraints(self, revision: int, constraints: list[dict[str, Any]]) -> None:
+        """No-fly zones and threats the operator added in flight to mission ``revision`` (kind + args)."""
+        self._save_json(CONSTRAINTS_FILE, {"revision": revision, "constraints": list(constraints)})
+
+    def load_constraints(self, revision: int) -> list[dict[str, Any]]:
+        """The in-flight additions to mission ``revision`` (none for another revision)."""
+        doc = self._load_json(CONSTRAINTS_FILE)
+        items = doc.get("constraints")
+        if doc.get("revision") != revision or not isinstance(items, list):
+            return []
+        return [c for c in items if isinstance(c, dict)]
 
     # --- the observation log ---
 

@@ -219,3 +219,6 @@ def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:
     assert st["counters"]["observations_published"] > before, "the restarted daemon did not fly on"
     assert "agent.started" in fleet.log(f"agentd-{vid}")
     assert "store.resumed observations=" in fleet.log(f"agentd-{vid}")
+    # the operator's in-flight no-fly zone (an earlier test) survived the restart too
+    assert "store.resumed constraints=1" in fleet.log(f"agentd-{vid}")
+    assert fleet.log(f"agentd-{vid}").count("constraint.added kind=nfz id=crane") == 2

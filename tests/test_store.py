@@ -200,3 +200,13 @@ def test_a_killed_writer_loses_nothing_it_acknowledged(tmp_path):
         seqs = [o.seq for o in s.load_observations()]
     assert seqs[: acked + 1] == list(range(acked + 1))
     assert seqs == list(range(len(seqs)))  # nothing reordered or duplicated
+
+
+def test_constraints_are_kept_per_mission_revision(tmp_path) -> None:
+    from agentd.store import StateStore
+
+    with StateStore(tmp_path) as store:
+        zone = {"kind": "nfz_add", "args": {"id": "z", "polygon": [[0, 0], [1, 0], [1, 1]]}}
+        store.save_constraints(3, [zone])
+        assert store.load_constraints(3) == [zone]
+        assert store.load_constraints(4) == []

@@ -91,6 +91,7 @@ class Agent:
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
+        self._constraints: list[dict[str, Any]] = []  # zones added in flight to the current mission
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
         self._decls: list[Any] = []
@@ -114,6 +115,15 @@ class Agent:
         if self.config.mission is not None and (self.beliefs.mission is None or self.config.mission.revision > self.beliefs.revision):
             self._accept(self.config.mission.revision, self.config.mission)
             self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
+        if self.beliefs.mission is not None:
+            for c in self.store.load_constraints(self.beliefs.revision):
+                try:
+                    self._add_constraint(str(c.get("kind")), c.get("args") or {})
+                    self._constraints.append(c)
+                except MissionError as e:
+                    log.error("store.constraint_unreadable error=%s", e)
+            if self._constraints:
+                log.info("store.resumed constraints=%d", len(self._constraints))
         observations = self.store.load_observations()
         if self.beliefs.mission is not None and observations:
             # Resume the idleness picture: the mission began no later than the first logged observation.
@@ -263,15 +273,22 @@ class Agent:
             return
         self.store.save_replay_guard(self.verifier.export_guard())
         try:
-            if msg.kind == "nfz_add":
-                self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(msg.args, source="nfz_add command")))
-            elif msg.kind == "threat_add":
-                self.queue.put_nowait(NewThreat(threat=parse_threat(msg.args, source="threat_add command")))
+            if msg.kind in ("nfz_add", "threat_add"):
+                self._add_constraint(msg.kind, msg.args)
+                self._constraints.append({"kind": msg.kind, "args": msg.args})
+                self.store.save_constraints(self.beliefs.revision, self._constraints)
             else:
                 self.queue.put_nowait(OperatorCommand(command=msg))
         except MissionError as e:
             self.counters["rejected_gcs"] += 1
             log.warning("command.rejected kind=%s error=%s", msg.kind, e)
+
+    def _add_constraint(self, kind: str, args: dict[str, Any]) -> None:
+        """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
+        if kind == "nfz_add":
+            self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(args, source="nfz_add command")))
+        else:
+            self.queue.put_nowait(NewThreat(threat=parse_threat(args, source="threat_add command")))
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         loop = asyncio.get_running_loop()
@@ -351,6 +368,7 @@ class Agent:
 
     def _new_mission(self) -> None:
         b = self.beliefs
+        self._constraints = []  # zones added in flight belonged to the previous mission
         assert b.mission is not None and b.problem is not None
         self.counters["missions_accepted"] += 1
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
