@@ -87,7 +87,7 @@ def test_validate_summarises_the_mission(capsys):
     assert commands.main(["validate", str(EXAMPLE)]) == 0
     out = capsys.readouterr().out
     for part in ("'example'", "8 targets", "4 vehicles", "1 no-fly zone (block-a", "1 threat (crowd",
-                 "t_w 120 s", "v0 15 m/s"):
+                 "t_w 60 s", "v0 15 m/s"):
         assert part in out.replace("\n", " ")
 
 
