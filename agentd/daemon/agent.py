@@ -2,7 +2,8 @@
 
 Theory of operation. Everything that happens reaches the agent as a
 *perception* on one queue: autopilot telemetry, the decision-epoch clock, peer
-messages, GCS missions and commands (verified first). The Reactive loop takes
+messages, GCS missions and commands (verified first; the handlers are in
+``agentd.daemon.inbound``). The Reactive loop takes
 them one by one, runs belief revision (``beliefs.revise``, the lookup table)
 and hands every event that calls for a reaction to the scheduler, which walks
 the verified intention network (Reactive → Safe-Path / Planning → Broker).
@@ -20,35 +21,22 @@ import random
 from typing import Any
 
 from agentd import wire
-from agentd.autopilot import Autopilot, Telemetry
+from agentd.autopilot import Autopilot
 from agentd.clock import FleetClock
-from agentd.daemon.beliefs import Beliefs, PeerBelief, install_mission, revise
+from agentd.daemon.beliefs import Beliefs, install_mission, revise
 from agentd.daemon.config import DaemonConfig
 from agentd.daemon.flight import FlightDirector, safe_path
+from agentd.daemon.inbound import Inbound
 from agentd.daemon.intentions import Broker, Planning, Reactive, SafePath
 from agentd.daemon.library import Library
-from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, from_wire, percentiles, to_wire
-from agentd.daemon.perceptions import (
-    EpochTick,
-    EventKind,
-    ItemReached,
-    MissionAccepted,
-    NewNoFlyZone,
-    NewThreat,
-    OperatorCommand,
-    PeerObservation,
-    PeerPresence,
-    PeerProposal,
-    PeerState,
-    Perception,
-    TelemetryUpdate,
-)
+from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, percentiles, to_wire
+from agentd.daemon.perceptions import EpochTick, EventKind, ItemReached, MissionAccepted, NewNoFlyZone, NewThreat, Perception
 from agentd.daemon.scheduler import Reaction, Scheduler
-from agentd.errors import MissionError, PeerProtocolError
+from agentd.errors import MissionError
 from agentd.model.mission import Mission
-from agentd.model.template import mission_to_dict, parse_mission, parse_no_fly_zone, parse_threat
+from agentd.model.template import mission_to_dict, parse_mission
 from agentd.negotiation.dsa import Negotiator, Outcome, Proposal
-from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.security import Verifier
 from agentd.store import StateStore
 from agentd.timing import TimingMonitor
@@ -61,7 +49,7 @@ log = logging.getLogger("agentd.agent")
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
-class Agent:
+class Agent(Inbound):
     """One vehicle's BDI agent; ``run()`` until ``stop()``."""
 
     def __init__(self, config: DaemonConfig, *, transport: Transport, autopilot: Autopilot, store: StateStore,
@@ -185,125 +173,6 @@ class Agent:
     def _save_state(self) -> None:
         self.store.save_counters(self.all_counters())
         self.store.save_replay_guard(self.verifier.export_guard())
-
-    # ---------------------------------------------------------------- perceptions in
-
-    def _drop(self, what: str, error: Exception) -> None:
-        self.counters["dropped_messages"] += 1
-        log.warning("message.dropped kind=%s reason=%s", what, error)
-
-    def _on_proposal(self, key: str, payload: bytes) -> None:
-        info = self.keys.parse(key)
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.Proposal) or info is None or msg.vehicle != info.vehicle:
-                raise PeerProtocolError(f"not a proposal of the vehicle its key names ({key})")
-        except PeerProtocolError as e:
-            return self._drop("proposal", e)
-        if msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
-            return
-        if msg.revision != self.beliefs.revision:
-            self.counters["revision_mismatch"] += 1
-            return
-        core = from_wire(msg, self.beliefs.problem, self.beliefs.mission)
-        if core is None:
-            return self._drop("proposal", PeerProtocolError("names unknown targets"))
-        self.inbox.put(core)
-        self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
-
-    def _on_obs(self, key: str, payload: bytes) -> None:
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.Observation):
-                raise PeerProtocolError("not an observation")
-        except PeerProtocolError as e:
-            return self._drop("observation", e)
-        if msg.vehicle != self.vid and (msg.vehicle, msg.seq) not in self._seen_obs:
-            # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
-            self._seen_obs.add((msg.vehicle, msg.seq))
-            self.store.append_observation(msg)
-            self.queue.put_nowait(PeerObservation(observation=msg))
-
-    def _on_state(self, key: str, payload: bytes) -> None:
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.VehicleState):
-                raise PeerProtocolError("not a vehicle state")
-        except PeerProtocolError as e:
-            return self._drop("state", e)
-        if msg.vehicle != self.vid:
-            self.queue.put_nowait(PeerState(state=msg))
-
-    def _on_alive(self, key: str, alive: bool) -> None:
-        info = self.keys.parse(key)
-        if info is not None and info.vehicle is not None and info.vehicle != self.vid:
-            self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
-            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
-
-    def _verified(self, payload: bytes, kind: str) -> Any:
-        try:
-            return self.verifier.verify(payload)
-        except PeerProtocolError as e:
-            self.counters["rejected_gcs"] += 1
-            log.warning("gcs.rejected kind=%s reason=%s", kind, e)
-            return None
-
-    def _on_mission(self, key: str, payload: bytes) -> None:
-        msg = self._verified(payload, "mission")
-        if not isinstance(msg, wire.MissionOffer):
-            return
-        if msg.revision <= self.beliefs.revision:
-            return
-        try:
-            mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
-            if self.vid not in {v.id for v in mission.vehicles}:
-                raise MissionError(f"vehicle {self.vid} is not in its vehicles list", source=mission.name, path="vehicles")
-        except MissionError as e:
-            self.counters["rejected_gcs"] += 1
-            log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
-            return
-        self._mission_envelope = payload
-        self.store.save_mission(msg.revision, msg.mission, envelope=payload)
-        self.store.save_replay_guard(self.verifier.export_guard())
-        self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
-
-    def _on_cmd(self, key: str, payload: bytes) -> None:
-        msg = self._verified(payload, "command")
-        if not isinstance(msg, wire.Command):
-            return
-        self.store.save_replay_guard(self.verifier.export_guard())
-        try:
-            if msg.kind in ("nfz_add", "threat_add"):
-                self._add_constraint(msg.kind, msg.args)
-                self._constraints.append({"kind": msg.kind, "args": msg.args})
-                self.store.save_constraints(self.beliefs.revision, self._constraints)
-            else:
-                self.queue.put_nowait(OperatorCommand(command=msg))
-        except MissionError as e:
-            self.counters["rejected_gcs"] += 1
-            log.warning("command.rejected kind=%s error=%s", msg.kind, e)
-
-    def _add_constraint(self, kind: str, args: dict[str, Any]) -> None:
-        """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
-        if kind == "nfz_add":
-            self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(args, source="nfz_add command")))
-        else:
-            self.queue.put_nowait(NewThreat(threat=parse_threat(args, source="threat_add command")))
-
-    def _on_telemetry(self, tel: Telemetry) -> None:
-        loop = asyncio.get_running_loop()
-        if loop.time() - self._telemetry_at >= 0.05:
-            self._telemetry_at = loop.time()
-            self.queue.put_nowait(TelemetryUpdate(telemetry=tel))
-
-    async def _recover_mission_from_peers(self) -> None:
-        try:
-            replies = await self.transport.query(self.keys.mission(), timeout=1.0)
-        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
-            log.info("mission.recovery_failed error=%s", e)
-            return
-        for _, payload in replies:
-            self._on_mission(self.keys.mission(), payload)
 
     # ---------------------------------------------------------------- loops
 

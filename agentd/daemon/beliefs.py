@@ -33,7 +33,7 @@ from agentd.daemon.perceptions import (
     Perception,
     TelemetryUpdate,
 )
-from agentd.wire import Observation, Proposal, VehicleState
+from agentd.wire import Proposal, VehicleState
 
 
 @dataclass

@@ -1,0 +1,150 @@
+"""What reaches the agent from the network and the autopilot, turned into perceptions.
+
+Every Zenoh handler here runs on the asyncio loop (the transport guarantees
+it). Each payload is decoded and validated; anything malformed is dropped,
+counted and logged, never fatal. GCS missions and commands must pass the
+``Verifier`` (trusted Ed25519 key, fresh revision). Valid messages become
+perceptions on the agent's queue; peer proposals also go straight to the
+negotiation inbox, so a negotiation in progress never waits behind the queue.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import TYPE_CHECKING, Any
+
+from agentd import wire
+from agentd.autopilot import Telemetry
+from agentd.daemon.beliefs import PeerBelief
+from agentd.daemon.negotiation import from_wire
+from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand, PeerObservation,
+                                       PeerPresence, PeerState, TelemetryUpdate)
+from agentd.errors import MissionError, PeerProtocolError
+from agentd.model.template import parse_mission, parse_no_fly_zone, parse_threat
+
+if TYPE_CHECKING:
+    from agentd.daemon.agent import Agent
+
+log = logging.getLogger("agentd.agent")
+
+
+class Inbound:
+    """The agent's message handlers (a mixin of ``Agent``: they read and feed its state)."""
+
+    def _drop(self: "Agent", what: str, error: Exception) -> None:
+        self.counters["dropped_messages"] += 1
+        log.warning("message.dropped kind=%s reason=%s", what, error)
+
+    def _on_proposal(self: "Agent", key: str, payload: bytes) -> None:
+        info = self.keys.parse(key)
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.Proposal) or info is None or msg.vehicle != info.vehicle:
+                raise PeerProtocolError(f"not a proposal of the vehicle its key names ({key})")
+        except PeerProtocolError as e:
+            return self._drop("proposal", e)
+        if msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
+            return
+        if msg.revision != self.beliefs.revision:
+            self.counters["revision_mismatch"] += 1
+            return
+        core = from_wire(msg, self.beliefs.problem, self.beliefs.mission)
+        if core is None:
+            return self._drop("proposal", PeerProtocolError("names unknown targets"))
+        self.inbox.put(core)
+        self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
+
+    def _on_obs(self: "Agent", key: str, payload: bytes) -> None:
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.Observation):
+                raise PeerProtocolError("not an observation")
+        except PeerProtocolError as e:
+            return self._drop("observation", e)
+        if msg.vehicle != self.vid and (msg.vehicle, msg.seq) not in self._seen_obs:
+            # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
+            self._seen_obs.add((msg.vehicle, msg.seq))
+            self.store.append_observation(msg)
+            self.queue.put_nowait(PeerObservation(observation=msg))
+
+    def _on_state(self: "Agent", key: str, payload: bytes) -> None:
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.VehicleState):
+                raise PeerProtocolError("not a vehicle state")
+        except PeerProtocolError as e:
+            return self._drop("state", e)
+        if msg.vehicle != self.vid:
+            self.queue.put_nowait(PeerState(state=msg))
+
+    def _on_alive(self: "Agent", key: str, alive: bool) -> None:
+        info = self.keys.parse(key)
+        if info is not None and info.vehicle is not None and info.vehicle != self.vid:
+            self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
+            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
+
+    def _verified(self: "Agent", payload: bytes, kind: str) -> Any:
+        try:
+            return self.verifier.verify(payload)
+        except PeerProtocolError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("gcs.rejected kind=%s reason=%s", kind, e)
+            return None
+
+    def _on_mission(self: "Agent", key: str, payload: bytes) -> None:
+        msg = self._verified(payload, "mission")
+        if not isinstance(msg, wire.MissionOffer):
+            return
+        if msg.revision <= self.beliefs.revision:
+            return
+        try:
+            mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
+            if self.vid not in {v.id for v in mission.vehicles}:
+                raise MissionError(f"vehicle {self.vid} is not in its vehicles list", source=mission.name, path="vehicles")
+        except MissionError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
+            return
+        self._mission_envelope = payload
+        self.store.save_mission(msg.revision, msg.mission, envelope=payload)
+        self.store.save_replay_guard(self.verifier.export_guard())
+        self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
+
+    def _on_cmd(self: "Agent", key: str, payload: bytes) -> None:
+        msg = self._verified(payload, "command")
+        if not isinstance(msg, wire.Command):
+            return
+        self.store.save_replay_guard(self.verifier.export_guard())
+        try:
+            if msg.kind in ("nfz_add", "threat_add"):
+                self._add_constraint(msg.kind, msg.args)
+                self._constraints.append({"kind": msg.kind, "args": msg.args})
+                self.store.save_constraints(self.beliefs.revision, self._constraints)
+            else:
+                self.queue.put_nowait(OperatorCommand(command=msg))
+        except MissionError as e:
+            self.counters["rejected_gcs"] += 1
+            log.warning("command.rejected kind=%s error=%s", msg.kind, e)
+
+    def _add_constraint(self: "Agent", kind: str, args: dict[str, Any]) -> None:
+        """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
+        if kind == "nfz_add":
+            self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(args, source="nfz_add command")))
+        else:
+            self.queue.put_nowait(NewThreat(threat=parse_threat(args, source="threat_add command")))
+
+    def _on_telemetry(self: "Agent", tel: Telemetry) -> None:
+        loop = asyncio.get_running_loop()
+        if loop.time() - self._telemetry_at >= 0.05:
+            self._telemetry_at = loop.time()
+            self.queue.put_nowait(TelemetryUpdate(telemetry=tel))
+
+    async def _recover_mission_from_peers(self) -> None:
+        try:
+            replies = await self.transport.query(self.keys.mission(), timeout=1.0)
+        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
+            log.info("mission.recovery_failed error=%s", e)
+            return
+        for _, payload in replies:
+            self._on_mission(self.keys.mission(), payload)
