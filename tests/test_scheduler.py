@@ -107,3 +107,14 @@ def test_a_failing_intention_is_counted_and_the_reaction_completes() -> None:
     reaction = asyncio.run(sched.react(event()))
     assert sched.counters["intention_failures"] == 1
     assert reaction.path[-1] == ("Broker", "valid")
+
+
+def test_reaction_time_counts_from_the_perception_arrival() -> None:
+    sched, _, monitor = make(planning_s=0.0)
+
+    async def main() -> None:
+        arrived = asyncio.get_running_loop().time() - 1.0  # it waited a second in the queue
+        await sched.react(event(), arrived=arrived)
+
+    asyncio.run(main())
+    assert sched.counters["deadline_misses"] == 1 and monitor.misses == 1

@@ -194,7 +194,7 @@ class Agent(Inbound):
                 log.info("constraint.added kind=%s id=%s", "nfz" if isinstance(p, NewNoFlyZone) else "threat", zone.id)
             for ev in events:
                 if ev.kind in REACTING:
-                    asyncio.create_task(self.scheduler.react(ev, data={"arrived": arrived}))
+                    asyncio.create_task(self.scheduler.react(ev, arrived=arrived))
 
     async def _epoch_loop(self) -> None:
         """The shared-clock tick: one EpochTick at the start of every decision epoch."""
@@ -312,7 +312,7 @@ class Agent(Inbound):
         path = safe_path(b.geometry, b.position, target)
         if path is None or b.geometry.violates(path):
             return False
-        await self.flight.fly_to(b.problem.ids[it.visits[0].target], b.position, path, b.mission.t_obs, b.mission.origin)  # type: ignore[union-attr]
+        await self.flight.fly_to(b.problem.ids[it.visits[0].target], path, b.mission.t_obs, b.mission.origin)  # type: ignore[union-attr]
         return True
 
     def release_commitment(self) -> None:
@@ -381,7 +381,7 @@ class Agent(Inbound):
         if path is None:
             self.release_commitment()
             return
-        asyncio.create_task(self.flight.fly_to(target_id, b.position, path, b.mission.t_obs, b.mission.origin))
+        asyncio.create_task(self.flight.fly_to(target_id, path, b.mission.t_obs, b.mission.origin))
 
     async def go_home(self, why: str) -> None:
         log.warning("vehicle.returning_home reason=%s", why)

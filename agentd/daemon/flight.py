@@ -52,7 +52,7 @@ class FlightDirector:
         self._observation_task: asyncio.Task[None] | None = None
         autopilot.on_reached(self._reached)
 
-    async def fly_to(self, target: str, position: Point, path: tuple[Point, ...], t_obs: float, origin) -> bool:  # type: ignore[no-untyped-def]
+    async def fly_to(self, target: str, path: tuple[Point, ...], t_obs: float, origin) -> bool:  # type: ignore[no-untyped-def]
         """Load and start the leg to ``target`` unless it is already what the vehicle flies."""
         if self.leg is not None and self.leg.target == target and self.leg.path == path:
             return False

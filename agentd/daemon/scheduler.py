@@ -67,9 +67,10 @@ class Scheduler:
     def now(self) -> float:
         return self._time() if self._time is not None else asyncio.get_running_loop().time()
 
-    async def react(self, event: Event, *, entry: str | None = None, data: dict[str, Any] | None = None) -> Reaction:
-        """React to ``event`` from its arrival (now), starting at the stimulus intention."""
-        arrived = self.now()
+    async def react(self, event: Event, *, arrived: float | None = None, entry: str | None = None,
+                    data: dict[str, Any] | None = None) -> Reaction:
+        """React to ``event``, timed from ``arrived`` (the perception's arrival; default now)."""
+        arrived = self.now() if arrived is None else arrived
         reaction = Reaction(event=event, started=arrived, data=dict(data or {}))
         async with self._lock:
             await self._walk(reaction, entry)
