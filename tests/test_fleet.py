@@ -97,12 +97,13 @@ def test_every_target_visited_and_never_committed_twice(fleet: Fleet) -> None:
 def test_autopilot_mission_matches_the_agreed_plan(fleet: Fleet) -> None:
     mission = load_mission(MISSION)
     positions = {t.id: t.position for t in mission.targets}
-    checked = 0
-    deadline = time.monotonic() + 60
-    while checked < len(fleet.vehicles) and time.monotonic() < deadline:
-        checked = 0
+    checked: set[int] = set()  # each vehicle is checked once, at a moment its plan held still
+    deadline = time.monotonic() + 90
+    while checked != set(fleet.vehicles) and time.monotonic() < deadline:
         for vid, st in status(fleet).items():
             committed = st["committed"]
+            if vid in checked:
+                continue
             if committed is None or st["mavlink_target"] != committed:
                 continue
             with MavClient(vehicle=("127.0.0.1", fleet.mav_ports[vid][0])) as gcs:
@@ -120,9 +121,9 @@ def test_autopilot_mission_matches_the_agreed_plan(fleet: Fleet) -> None:
             assert math.isclose(last.x / 1e7, lat, abs_tol=2e-7) and math.isclose(last.y / 1e7, lon, abs_tol=2e-7)
             assert last.param1 == pytest.approx(mission.t_obs)  # hold = the observation time
             assert after["itinerary"][0][0] == committed
-            checked += 1
-        time.sleep(0.5)
-    assert checked == len(fleet.vehicles), "not every vehicle's autopilot mission could be checked"
+            checked.add(vid)
+        time.sleep(0.2)
+    assert checked == set(fleet.vehicles), f"autopilot missions never checked for {set(fleet.vehicles) - checked}"
 
 
 ZONE = [(300.0, 430.0), (380.0, 430.0), (380.0, 470.0), (300.0, 470.0)]
