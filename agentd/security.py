@@ -12,7 +12,10 @@ re-announcing, a peer re-serving the mission), anything else not above it is a
 ``replay``. Each rejection raises :class:`agentd.wire.MessageRejected` with that
 reason, bumps ``verifier.counters[reason]`` and logs one line. The guard (last
 revision and body digest per key and type) is exported and imported as plain
-data so the state store keeps it across restarts.
+data so the state store keeps it across restarts. :meth:`Verifier.authentic`
+runs only the signature checks, for signed commands a peer relays long after
+the GCS sent them (the no-fly zones a vehicle missed); the daemon then applies
+its own rule for whether such a command still applies.
 """
 
 from __future__ import annotations
@@ -163,6 +166,21 @@ class Verifier:
 
     def check(self, payload: bytes) -> Verified:
         """Check a signed envelope without recording it; MessageRejected on any failure."""
+        verified = self.authentic(payload)
+        msg, key, digest = verified.message, verified.key, verified.digest
+        last = self._last.get((key, msg.TYPE))
+        if last is not None and msg.revision <= last[0]:
+            if msg.revision == last[0] and digest == last[1]:
+                raise self._reject("duplicate", f"{msg.TYPE} revision {msg.revision} key {key} already accepted")
+            raise self._reject("replay", f"{msg.TYPE} revision {msg.revision} key {key} is not above {last[0]}")
+        return verified
+
+    def authentic(self, payload: bytes) -> Verified:
+        """Check only that a trusted key signed this envelope (no replay guard; nothing recorded).
+
+        For signed messages relayed by peers, which are older than the guard by
+        nature; the caller decides what makes one still applicable.
+        """
         try:
             env = decode_envelope(payload)
         except MessageRejected as e:
@@ -180,11 +198,6 @@ class Verifier:
         except InvalidSignature:
             raise self._reject("bad_signature", f"{msg.TYPE} revision {msg.revision} key {env.key}: signature does not match") from None
         digest = hashlib.sha256(env.signed_bytes).hexdigest()
-        last = self._last.get((env.key, msg.TYPE))
-        if last is not None and msg.revision <= last[0]:
-            if msg.revision == last[0] and digest == last[1]:
-                raise self._reject("duplicate", f"{msg.TYPE} revision {msg.revision} key {env.key} already accepted")
-            raise self._reject("replay", f"{msg.TYPE} revision {msg.revision} key {env.key} is not above {last[0]}")
         return Verified(message=msg, key=env.key, digest=digest)
 
     def accept(self, verified: Verified) -> SignedMessage:

@@ -38,6 +38,8 @@ MAX_PAYLOAD = 256 * 1024  # bytes; larger payloads are rejected before unpacking
 MAX_ID = 128  # characters in a target id, mode, intention or sender name
 MAX_ITINERARY = 512  # visits in one proposal
 MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)
+MAX_CONSTRAINTS = 256  # signed commands in one constraint set
+DIGEST_HEX = 16  # characters of a constraint-set digest
 COMMAND_KINDS = ("threat_add", "nfz_add", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
 
@@ -107,6 +109,12 @@ def _map(name: str, v: Any) -> dict[str, Any]:
         raise ValueError(f"{name} must be a map, got {type(v).__name__}")
     out: dict[str, Any] = _plain(name, v)
     return out
+
+
+def _digest(name: str, v: Any) -> str:
+    if type(v) is not str or (v and (len(v) != DIGEST_HEX or v.strip("0123456789abcdef"))):
+        raise ValueError(f"{name} must be empty or {DIGEST_HEX} lowercase hex digits, got {v!r}")
+    return v
 
 
 def _sender(v: Any) -> int | str:
@@ -197,10 +205,15 @@ class VehicleState:
     intention: str
     committed: str | None
     epoch: int
+    revision: int | None  # the mission revision flown; None while the vehicle has no mission
+    constraints: str  # digest of the zones added in flight to that revision ("" when none)
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _set(self, "t", _num("t", self.t))
+        if self.revision is not None:
+            _int("revision", self.revision)
+        _digest("constraints", self.constraints)
         if not isinstance(self.position, (tuple, list)) or len(self.position) != 2:
             raise ValueError("position must be a pair (east, north)")
         _set(self, "position", (_num("position.east", self.position[0]), _num("position.north", self.position[1])))
@@ -270,10 +283,37 @@ class StatusReply:
         _set(self, "status", _map("status", self.status))
 
 
-Message = Proposal | Observation | VehicleState | MissionOffer | Command | StatusQuery | StatusReply
+@dataclass(frozen=True, kw_only=True)
+class ConstraintSet:
+    """A vehicle's answer on ``v/<id>/constraints``: the signed commands that added zones to ``revision``.
+
+    Each entry is a GCS ``command`` envelope exactly as the vehicle received it;
+    the asker checks every signature itself, so a peer can withhold but not forge.
+    """
+
+    TYPE: ClassVar[str] = "constraints"
+    vehicle: int
+    revision: int
+    commands: tuple[bytes, ...]
+
+    def __post_init__(self) -> None:
+        _int("vehicle", self.vehicle)
+        _int("revision", self.revision)
+        if not isinstance(self.commands, (tuple, list)):
+            raise ValueError(f"commands must be a sequence, got {type(self.commands).__name__}")
+        if len(self.commands) > MAX_CONSTRAINTS:
+            raise ValueError(f"commands has {len(self.commands)} entries, at most {MAX_CONSTRAINTS}")
+        for i, c in enumerate(self.commands):
+            if type(c) is not bytes:
+                raise ValueError(f"commands[{i}] must be bytes (a signed envelope), got {type(c).__name__}")
+        _set(self, "commands", tuple(self.commands))
+
+
+Message = Proposal | Observation | VehicleState | MissionOffer | Command | StatusQuery | StatusReply | ConstraintSet
 SignedMessage = MissionOffer | Command
 MESSAGE_TYPES: dict[str, type] = {
-    cls.TYPE: cls for cls in (Proposal, Observation, VehicleState, MissionOffer, Command, StatusQuery, StatusReply)
+    cls.TYPE: cls for cls in (Proposal, Observation, VehicleState, MissionOffer, Command, StatusQuery, StatusReply,
+                              ConstraintSet)
 }
 
 

@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 import re
+import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -223,3 +226,53 @@ def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:
     # the operator's in-flight no-fly zone (an earlier test) survived the restart too
     assert "store.resumed constraints=1" in fleet.log(f"agentd-{vid}")
     assert fleet.log(f"agentd-{vid}").count("constraint.added kind=nfz id=crane") == 2
+
+
+def _wait_for(predicate, timeout: float, every: float = 0.5):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(every)
+        value = predicate()
+    return value
+
+
+def test_a_replacement_vehicle_gets_the_zones_added_before_it_joined(fleet: Fleet) -> None:
+    vid = 3
+    fleet.stop_agent(vid, kill=True)
+    shutil.rmtree(fleet.state_dir(vid))  # a new airframe: the mission file preloaded, nothing else
+    start = len(fleet.log(f"agentd-{vid}"))
+    fleet.start_agent(vid)
+    st = _wait_for(lambda: status(fleet).get(vid, {}).get("constraints") == ["crane"] and status(fleet)[vid], 30)
+    assert st, f"the replacement never learnt the in-flight zone: {status(fleet).get(vid)}"
+    assert re.search(r"constraint\.recovered from=vehicle-\d kind=nfz_add id=crane", fleet.log(f"agentd-{vid}")[start:])
+    # the whole fleet agrees on the zone set again: the same digest everywhere, so no more catch-up queries
+    assert _wait_for(lambda: len({tuple(s["constraints"]) for s in status(fleet).values()}) == 1, 10)
+
+
+def test_a_vehicle_cut_off_during_an_upload_and_a_new_zone_catches_up(fleet: Fleet) -> None:
+    """Vehicle 2 stalls past the Zenoh lease (its links drop) while the GCS uploads revision 2 and adds a zone."""
+    vid, keys = 2, fleet.workdir / "keys"
+    proc = fleet.agents[vid]
+    os.killpg(proc.pid, signal.SIGSTOP)
+    try:
+        time.sleep(3.0)  # three leases: its peers have closed their sessions with it
+        r = gcs(fleet, "--timeout", "4", "upload", str(MISSION), "--key", str(keys / "gcs.key"))
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert "3 of 4 vehicles run revision" in r.stdout, r.stdout
+        revision = int(re.search(r"revision (\d+) signed", r.stdout).group(1))  # type: ignore[union-attr]
+        polygon = " ".join(f"{x:g},{y:g}" for x, y in FENCE)
+        r = gcs(fleet, "--timeout", "4", "nfz", "add", "--id", "fence", "--polygon", polygon, "--key", str(keys / "gcs.key"))
+        assert r.returncode == 0, r.stderr
+        time.sleep(1.0)
+    finally:
+        os.killpg(proc.pid, signal.SIGCONT)
+    st = _wait_for(lambda: status(fleet).get(vid, {}).get("constraints") == ["fence"] and status(fleet)[vid], 30)
+    assert st, f"vehicle {vid} never caught up: {status(fleet).get(vid)}"
+    assert st["revision"] == revision
+    log_ = fleet.log(f"agentd-{vid}")
+    assert re.search(r"constraint\.recovered from=vehicle-\d kind=nfz_add id=fence", log_), "the zone came live, not from a peer"
+    assert fleet.agents[vid].poll() is None
+
+
+FENCE = [(420.0, 500.0), (470.0, 500.0), (470.0, 540.0), (420.0, 540.0)]

@@ -129,6 +129,26 @@ def test_check_then_accept(keys):
         v.accept(checked)
 
 
+def test_authentic_checks_the_signature_but_not_the_replay_guard(keys, tmp_path):
+    sk, trusted = keys
+    v = Verifier(trusted)
+    old = sign("command", command(5, kind="nfz_add"), sk)
+    v.verify(sign("command", command(9), sk))
+    assert rejected(v, old) == "replay"  # too old for the live path...
+    relayed = v.authentic(old)  # ...but a peer relaying it shows the GCS did sign it
+    assert relayed.message.revision == 5 and relayed.digest == v.authentic(old).digest
+    assert v.last_revision(sk.id, "command") == 9  # nothing recorded
+    other = load_signing_key(generate_keypair(tmp_path / "other")[0])
+    with pytest.raises(MessageRejected) as e:
+        v.authentic(sign("command", command(5, kind="nfz_add"), other))
+    assert e.value.reason == "unknown_key"
+    forged = msgpack.unpackb(old)
+    forged["body"]["args"] = {"id": "moved"}
+    with pytest.raises(MessageRejected) as e:
+        v.authentic(msgpack.packb(forged))
+    assert e.value.reason == "bad_signature"
+
+
 def test_guard_survives_export_import(keys):
     sk, trusted = keys
     v = Verifier(trusted)

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agentd.errors import PeerProtocolError
-from agentd.wire import (MAX_PAYLOAD, Command, MessageRejected, MissionOffer, Observation, Proposal, StatusQuery,
-                         StatusReply, VehicleState, Visit, canonical, decode, decode_envelope, encode, to_body)
+from agentd.wire import (MAX_CONSTRAINTS, MAX_PAYLOAD, Command, ConstraintSet, MessageRejected, MissionOffer,
+                         Observation, Proposal, StatusQuery, StatusReply, VehicleState, Visit, canonical, decode,
+                         decode_envelope, encode, to_body)
 
 
 def proposal(**kw):
@@ -24,7 +25,7 @@ def proposal(**kw):
 
 def state(**kw):
     base = dict(vehicle=1, t=5.0, position=(10.0, -3.5), alt=30.0, fuel=88.0, mode="AUTO", intention="planning",
-                committed=None, epoch=2)
+                committed=None, epoch=2, revision=4, constraints="0123456789abcdef")
     base.update(kw)
     return VehicleState(**base)
 
@@ -34,6 +35,9 @@ UNSIGNED = [
     proposal(committed=None, itinerary=()),
     Observation(vehicle=3, target="t1", t=99.0, seq=17),
     state(),
+    state(revision=None, constraints=""),
+    ConstraintSet(vehicle=2, revision=4, commands=(b"\x81\xa1v\x01", b"")),
+    ConstraintSet(vehicle=2, revision=0, commands=()),
     StatusQuery(),
     StatusReply(vehicle=4, t=1.0, status={"fuel": 50.0, "counters": {"deadline_misses": 0}, "itinerary": [["t1", 3.0]]}),
 ]
@@ -81,6 +85,29 @@ def test_dataclasses_validate_themselves(kw, fragment):
     with pytest.raises(ValueError) as e:
         proposal(**kw)
     assert fragment in str(e.value)
+
+
+@pytest.mark.parametrize("kw, fragment", [
+    (dict(constraints="abc"), "constraints must be empty or 16 lowercase hex"),
+    (dict(constraints="0123456789ABCDEF"), "constraints must be empty or 16 lowercase hex"),
+    (dict(constraints=None), "constraints must be empty or 16"),
+    (dict(revision=-1), "revision must be >= 0"),
+    (dict(revision=1.0), "revision must be an integer"),
+])
+def test_state_revision_and_zone_digest_are_checked(kw, fragment):
+    with pytest.raises(ValueError) as e:
+        state(**kw)
+    assert fragment in str(e.value)
+
+
+def test_constraint_sets_hold_only_byte_strings_and_not_too_many():
+    with pytest.raises(ValueError, match="commands\\[1\\] must be bytes"):
+        ConstraintSet(vehicle=1, revision=0, commands=(b"", "text"))
+    with pytest.raises(ValueError, match="at most"):
+        ConstraintSet(vehicle=1, revision=0, commands=(b"",) * (MAX_CONSTRAINTS + 1))
+    body = {"vehicle": 1, "revision": 0, "commands": [b"ok", 7]}
+    assert reason_of(raw("constraints", body)) == "bad_field"
+    assert reason_of(raw("constraints", {**body, "commands": [b"ok"]}, sender=2)) == "sender_mismatch"
 
 
 def test_command_target_vehicle():

@@ -24,6 +24,7 @@ from agentd import wire
 from agentd.autopilot import Autopilot
 from agentd.clock import FleetClock
 from agentd.daemon.beliefs import Beliefs, install_mission, revise
+from agentd.daemon.catchup import Catchup
 from agentd.daemon.config import DaemonConfig
 from agentd.daemon.flight import FlightDirector, safe_path
 from agentd.daemon.inbound import Inbound
@@ -49,7 +50,7 @@ log = logging.getLogger("agentd.agent")
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
-class Agent(Inbound):
+class Agent(Inbound, Catchup):
     """One vehicle's BDI agent; ``run()`` until ``stop()``."""
 
     def __init__(self, config: DaemonConfig, *, transport: Transport, autopilot: Autopilot, store: StateStore,
@@ -85,6 +86,8 @@ class Agent(Inbound):
         self._decls: list[Any] = []
         self._telemetry_at = 0.0
         self._mission_envelope: bytes | None = None
+        self._mission_issued_at: float | None = None  # when the GCS signed the mission (None: from a file)
+        self._last_catchup: dict[str, float] = {}
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -98,10 +101,12 @@ class Agent(Inbound):
             try:
                 self._accept(stored.revision, parse_mission(stored.mission, source="state-dir mission"))
                 self._mission_envelope = stored.envelope
+                self._mission_issued_at = self._mission_signed_at(stored.envelope)
             except MissionError as e:
                 log.error("store.mission_unreadable error=%s", e)
         if self.config.mission is not None and (self.beliefs.mission is None or self.config.mission.revision > self.beliefs.revision):
             self._accept(self.config.mission.revision, self.config.mission)
+            self._mission_envelope = self._mission_issued_at = None
             self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
         if self.beliefs.mission is not None:
             for c in self.store.load_constraints(self.beliefs.revision):
@@ -134,6 +139,7 @@ class Agent(Inbound):
             t.subscribe(k.cmd("all"), self._on_cmd),
             t.queryable(k.status(self.vid), self._on_status_query),
             t.queryable(k.mission(), self._on_mission_query),
+            t.queryable(k.constraints(self.vid), self._on_constraints_query),
             t.watch_liveliness(k.alive(), self._on_alive),
             t.liveliness_token(k.alive(self.vid)),
         ]
@@ -218,7 +224,9 @@ class Agent(Inbound):
             it = b.itinerary
             msg = wire.VehicleState(vehicle=self.vid, t=self.clock.now(), position=b.position, alt=b.alt or 0.0,
                                     fuel=b.fuel if b.fuel is not None else 0.0, mode=b.mode,
-                                    intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch)
+                                    intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch,
+                                    revision=b.revision if b.mission is not None else None,
+                                    constraints=self.constraints_digest())
             await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
 
     async def _persist_loop(self) -> None:
@@ -428,6 +436,7 @@ class Agent(Inbound):
             "t": self.clock.now(),
             "mission": b.mission.name if b.mission else None,
             "revision": b.revision,
+            "constraints": self.constraint_ids(),
             "position": list(b.position) if b.position else None,
             "alt": b.alt,
             "fuel": b.fuel,

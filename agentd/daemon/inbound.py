@@ -17,11 +17,13 @@ from typing import TYPE_CHECKING, Any
 from agentd import wire
 from agentd.autopilot import Telemetry
 from agentd.daemon.beliefs import PeerBelief
+from agentd.daemon.catchup import CONSTRAINT_KINDS
 from agentd.daemon.negotiation import from_wire
 from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand, PeerObservation,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_mission, parse_no_fly_zone, parse_threat
+from agentd.security import Verified
 
 if TYPE_CHECKING:
     from agentd.daemon.agent import Agent
@@ -77,6 +79,7 @@ class Inbound:
             return self._drop("state", e)
         if msg.vehicle != self.vid:
             self.queue.put_nowait(PeerState(state=msg))
+            self._catch_up(msg)
 
     def _on_alive(self: "Agent", key: str, alive: bool) -> None:
         info = self.keys.parse(key)
@@ -84,16 +87,19 @@ class Inbound:
             self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
             self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
 
-    def _verified(self: "Agent", payload: bytes, kind: str) -> Any:
+    def _verified(self: "Agent", payload: bytes, kind: str) -> Verified | None:
         try:
-            return self.verifier.verify(payload)
+            verified = self.verifier.check(payload)
+            self.verifier.accept(verified)
+            return verified
         except PeerProtocolError as e:
             self.counters["rejected_gcs"] += 1
             log.warning("gcs.rejected kind=%s reason=%s", kind, e)
             return None
 
     def _on_mission(self: "Agent", key: str, payload: bytes) -> None:
-        msg = self._verified(payload, "mission")
+        verified = self._verified(payload, "mission")
+        msg = verified.message if verified is not None else None
         if not isinstance(msg, wire.MissionOffer):
             return
         if msg.revision <= self.beliefs.revision:
@@ -107,20 +113,20 @@ class Inbound:
             log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
             return
         self._mission_envelope = payload
+        self._mission_issued_at = msg.issued_at
         self.store.save_mission(msg.revision, msg.mission, envelope=payload)
         self.store.save_replay_guard(self.verifier.export_guard())
         self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
 
     def _on_cmd(self: "Agent", key: str, payload: bytes) -> None:
-        msg = self._verified(payload, "command")
-        if not isinstance(msg, wire.Command):
+        verified = self._verified(payload, "command")
+        msg = verified.message if verified is not None else None
+        if verified is None or not isinstance(msg, wire.Command):
             return
         self.store.save_replay_guard(self.verifier.export_guard())
         try:
-            if msg.kind in ("nfz_add", "threat_add"):
-                self._add_constraint(msg.kind, msg.args)
-                self._constraints.append({"kind": msg.kind, "args": msg.args})
-                self.store.save_constraints(self.beliefs.revision, self._constraints)
+            if msg.kind in CONSTRAINT_KINDS:
+                self._take_constraint(msg, bytes(payload), verified.digest, source="gcs")
             else:
                 self.queue.put_nowait(OperatorCommand(command=msg))
         except MissionError as e:
@@ -139,12 +145,3 @@ class Inbound:
         if loop.time() - self._telemetry_at >= 0.05:
             self._telemetry_at = loop.time()
             self.queue.put_nowait(TelemetryUpdate(telemetry=tel))
-
-    async def _recover_mission_from_peers(self) -> None:
-        try:
-            replies = await self.transport.query(self.keys.mission(), timeout=1.0)
-        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
-            log.info("mission.recovery_failed error=%s", e)
-            return
-        for _, payload in replies:
-            self._on_mission(self.keys.mission(), payload)

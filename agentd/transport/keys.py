@@ -6,6 +6,7 @@ Keys (see docs/PROTOCOL.md):
 - ``uav/<fleet>/v/<id>/proposal``  DSA Proposal, once per (epoch, round)
 - ``uav/<fleet>/v/<id>/obs``       Observation, once per completed observation
 - ``uav/<fleet>/v/<id>/status``    queryable answering StatusQuery with StatusReply
+- ``uav/<fleet>/v/<id>/constraints`` queryable answering with the ConstraintSet vehicle ``id`` holds
 - ``uav/<fleet>/gcs/mission``      signed MissionOffer (published by the GCS, served by vehicles)
 - ``uav/<fleet>/gcs/cmd/<id|all>`` signed Command
 """
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
 
-VEHICLE_LEAVES = ("alive", "state", "proposal", "obs", "status")
+VEHICLE_LEAVES = ("alive", "state", "proposal", "obs", "status", "constraints")
 _FLEET = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _CHUNK = re.compile(r"^(\*\*|\*|[^*$?#/]+)$")
 
@@ -95,6 +96,9 @@ class Keys:
 
     def status(self, vehicle: VehicleSel = "*") -> str:
         return self.vehicle(vehicle, "status")
+
+    def constraints(self, vehicle: VehicleSel = "*") -> str:
+        return self.vehicle(vehicle, "constraints")
 
     def mission(self) -> str:
         return f"{self.prefix}/gcs/mission"

@@ -1,0 +1,164 @@
+"""Catching up with the fleet: the mission revision and the in-flight zones a vehicle missed.
+
+Theory of operation. Zenoh publications are not stored: a vehicle that was out
+of radio range, stalled or rebooting when the GCS published a new mission or
+added a no-fly zone never receives it. Its peers did, and they keep the exact
+signed envelopes. Every vehicle's periodic ``state`` carries the mission
+revision it flies and a short digest of the zones added in flight to it. On a
+peer's state:
+
+- a *higher* revision than ours (or any, while we have none) means we missed an
+  upload: we query ``gcs/mission``, which every vehicle holding the mission
+  answers with the GCS's signed envelope, and take it through the normal
+  mission path (signature, replay guard, validation);
+- the *same* revision with a *different* zone digest means one of us missed a
+  zone: we query that peer's ``v/<id>/constraints`` and take every signed
+  ``nfz_add`` / ``threat_add`` we do not hold yet. The peer only relays; each
+  envelope's GCS signature is checked here (``Verifier.authentic``), so a peer
+  can withhold a zone but never invent one. A relayed zone applies to our
+  mission only if the GCS signed it no earlier than it signed that mission.
+
+The zone sets only ever grow within a revision (a grow-only set), so two
+vehicles that exchange their sets converge. Queries are rate-limited per peer.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import logging
+from typing import TYPE_CHECKING, Any
+
+from agentd import wire
+from agentd.errors import MissionError, PeerProtocolError
+
+if TYPE_CHECKING:
+    from agentd.daemon.agent import Agent
+
+log = logging.getLogger("agentd.agent")
+
+CONSTRAINT_KINDS = ("nfz_add", "threat_add")
+QUERY_INTERVAL_S = 2.0  # wall seconds between two catch-up queries to the same peer
+QUERY_TIMEOUT_S = 1.0
+
+
+def constraint_digest(digests: list[str]) -> str:
+    """The digest of a zone set as ``state`` carries it: "" for none, else 16 hex of SHA-256."""
+    if not digests:
+        return ""
+    return hashlib.sha256("\n".join(sorted(digests)).encode()).hexdigest()[: wire.DIGEST_HEX]
+
+
+class Catchup:
+    """The agent's catch-up behaviour (a mixin of ``Agent``)."""
+
+    def _held_digests(self: "Agent") -> list[str]:
+        return [c["digest"] for c in self._constraints if isinstance(c.get("digest"), str)]
+
+    def constraints_digest(self: "Agent") -> str:
+        return constraint_digest(self._held_digests())
+
+    def _take_constraint(self: "Agent", cmd: wire.Command, envelope: bytes, digest: str, source: str) -> bool:
+        """Apply a signed zone command once (MissionError when its shape is bad); False if already held."""
+        if digest in self._held_digests():
+            return False
+        self._add_constraint(cmd.kind, cmd.args)
+        self._constraints.append({"kind": cmd.kind, "args": cmd.args, "envelope": envelope.hex(), "digest": digest})
+        self.store.save_constraints(self.beliefs.revision, self._constraints)
+        if source != "gcs":
+            log.info("constraint.recovered from=%s kind=%s id=%s", source, cmd.kind, cmd.args.get("id"))
+        return True
+
+    def _on_constraints_query(self: "Agent", key: str, payload: bytes | None) -> bytes | None:
+        if self.beliefs.mission is None:
+            return None
+        held = tuple(bytes.fromhex(c["envelope"]) for c in self._constraints if isinstance(c.get("envelope"), str))
+        return wire.encode(wire.ConstraintSet(vehicle=self.vid, revision=self.beliefs.revision,
+                                              commands=held[: wire.MAX_CONSTRAINTS]))
+
+    def _catch_up(self: "Agent", peer: wire.VehicleState) -> None:
+        """Compare a peer's mission revision and zone digest with ours; query what we miss."""
+        if peer.revision is None:
+            return
+        mine = self.beliefs.revision if self.beliefs.mission is not None else None
+        if mine is None or peer.revision > mine:
+            if self._may_query("mission"):
+                asyncio.get_running_loop().create_task(self._recover_mission_from_peers())
+        elif peer.revision == mine and peer.constraints != self.constraints_digest():
+            if self._may_query(f"constraints/{peer.vehicle}"):
+                asyncio.get_running_loop().create_task(self._recover_constraints_from(peer.vehicle))
+
+    def _may_query(self: "Agent", what: str) -> bool:
+        now = asyncio.get_running_loop().time()
+        if now - self._last_catchup.get(what, -QUERY_INTERVAL_S) < QUERY_INTERVAL_S:
+            return False
+        self._last_catchup[what] = now
+        return True
+
+    async def _recover_mission_from_peers(self: "Agent") -> None:
+        try:
+            replies = await self.transport.query(self.keys.mission(), timeout=QUERY_TIMEOUT_S)
+        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
+            log.info("mission.recovery_failed error=%s", e)
+            return
+        for _, payload in replies:
+            self._on_mission(self.keys.mission(), payload)
+
+    async def _recover_constraints_from(self: "Agent", vehicle: int) -> None:
+        try:
+            replies = await self.transport.query(self.keys.constraints(vehicle), timeout=QUERY_TIMEOUT_S)
+        except Exception as e:  # noqa: BLE001 - a failed query only means the peer did not answer
+            log.info("constraints.recovery_failed peer=%d error=%s", vehicle, e)
+            return
+        for _, payload in replies:
+            self._merge_constraints(vehicle, payload)
+
+    def _merge_constraints(self: "Agent", vehicle: int, payload: bytes) -> int:
+        """Take the zones of a peer's ConstraintSet that apply to our mission; how many were new."""
+        try:
+            msg = wire.decode(payload)
+            if not isinstance(msg, wire.ConstraintSet) or msg.vehicle != vehicle:
+                raise PeerProtocolError(f"not a constraint set of vehicle {vehicle}")
+        except PeerProtocolError as e:
+            self._drop("constraints", e)
+            return 0
+        if self.beliefs.mission is None or msg.revision != self.beliefs.revision:
+            return 0
+        taken = 0
+        for envelope in msg.commands:
+            try:
+                verified = self.verifier.authentic(envelope)
+            except PeerProtocolError:
+                self.counters["rejected_gcs"] += 1
+                continue  # the verifier logged why
+            cmd = verified.message
+            if not isinstance(cmd, wire.Command) or cmd.kind not in CONSTRAINT_KINDS or not self._addressed(cmd):
+                self.counters["rejected_gcs"] += 1
+                log.warning("constraints.rejected peer=%d reason=not a zone command for this vehicle", vehicle)
+                continue
+            if self._mission_issued_at is not None and cmd.issued_at < self._mission_issued_at:
+                log.info("constraints.stale peer=%d id=%s: signed before the mission it was relayed for",
+                         vehicle, cmd.args.get("id"))
+                continue
+            try:
+                taken += self._take_constraint(cmd, envelope, verified.digest, source=f"vehicle-{vehicle}")
+            except MissionError as e:
+                self.counters["rejected_gcs"] += 1
+                log.warning("constraints.rejected peer=%d error=%s", vehicle, e)
+        return taken
+
+    def _addressed(self: "Agent", cmd: wire.Command) -> bool:
+        return cmd.target_vehicle == "all" or cmd.target_vehicle == self.vid
+
+    def _mission_signed_at(self: "Agent", envelope: bytes | None) -> float | None:
+        """When the GCS signed the mission in ``envelope`` (None for a mission preloaded from a file)."""
+        if envelope is None:
+            return None
+        try:
+            msg = wire.decode_envelope(envelope).message
+        except PeerProtocolError:
+            return None
+        return msg.issued_at if isinstance(msg, wire.MissionOffer) else None
+
+    def constraint_ids(self: "Agent") -> list[Any]:
+        return [c.get("args", {}).get("id") for c in self._constraints]

@@ -1,0 +1,143 @@
+"""Which relayed zones a vehicle takes from a peer's constraint set, and the digest vehicles compare.
+
+The catch-up rules in isolation: a peer relays signed GCS commands; the vehicle
+checks each signature itself and takes only zone commands addressed to it,
+signed no earlier than its mission, for the revision it flies, once. The
+multi-process behaviour (a vehicle cut off, a replacement airframe) is in
+tests/test_fleet.py.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from agentd import wire
+from agentd.daemon.catchup import Catchup, constraint_digest
+from agentd.errors import PeerProtocolError
+from agentd.model.template import parse_no_fly_zone, parse_threat
+from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign
+from agentd.store import StateStore
+
+SQUARE = [[10.0, 10.0], [20.0, 10.0], [20.0, 20.0], [10.0, 20.0]]
+
+
+@dataclass
+class _Beliefs:
+    revision: int = 3
+    mission: object | None = "a mission"
+
+
+class Vehicle(Catchup):
+    """The few agent attributes the catch-up rules read, around a real verifier and state store."""
+
+    def __init__(self, verifier: Verifier, store: StateStore, *, vid: int = 2, issued_at: float | None = 1000.0) -> None:
+        self.vid, self.verifier, self.store = vid, verifier, store
+        self.beliefs = _Beliefs()
+        self.counters = {"rejected_gcs": 0, "dropped_messages": 0}
+        self._constraints: list[dict[str, Any]] = []
+        self._mission_issued_at = issued_at
+        self.zones: list[str] = []
+
+    def _add_constraint(self, kind: str, args: dict[str, Any]) -> None:
+        zone = parse_no_fly_zone(args, source="t") if kind == "nfz_add" else parse_threat(args, source="t")
+        self.zones.append(zone.id)
+
+    def _drop(self, what: str, error: Exception) -> None:
+        self.counters["dropped_messages"] += 1
+
+
+@pytest.fixture
+def gcs_key(tmp_path):
+    priv, _ = generate_keypair(tmp_path / "keys")
+    return load_signing_key(priv), load_verify_keys(tmp_path / "keys")
+
+
+@pytest.fixture
+def vehicle(gcs_key, tmp_path):
+    return Vehicle(Verifier(gcs_key[1]), StateStore(tmp_path / "state"))
+
+
+def zone(key, zid: str, *, revision: int = 1, issued_at: float = 2000.0, kind: str = "nfz_add",
+         target: int | str = "all", args: dict[str, Any] | None = None) -> bytes:
+    args = {"id": zid, "polygon": SQUARE, **({"penalty": 0.01} if kind == "threat_add" else {})} if args is None else args
+    return sign("command", {"revision": revision, "target_vehicle": target, "kind": kind, "args": args,
+                            "issued_at": issued_at}, key)
+
+
+def relayed(*commands: bytes, vehicle: int = 1, revision: int = 3) -> bytes:
+    return wire.encode(wire.ConstraintSet(vehicle=vehicle, revision=revision, commands=commands))
+
+
+def test_signed_zones_for_this_vehicle_and_mission_are_taken_once(vehicle, gcs_key):
+    key = gcs_key[0]
+    a, b = zone(key, "a", revision=1), zone(key, "b", revision=2, kind="threat_add", target=2)
+    assert vehicle._merge_constraints(1, relayed(a, b)) == 2
+    assert vehicle.zones == ["a", "b"] and vehicle.constraint_ids() == ["a", "b"]
+    assert vehicle._merge_constraints(1, relayed(b, a)) == 0  # already held: nothing applied twice
+    assert vehicle.zones == ["a", "b"]
+    # persisted with the envelopes, so a restart can serve them on
+    saved = vehicle.store.load_constraints(3)
+    assert [bytes.fromhex(c["envelope"]) for c in saved] == [a, b]
+    # and served back exactly as received
+    served = wire.decode(vehicle._on_constraints_query("k", None))
+    assert isinstance(served, wire.ConstraintSet) and served.commands == (a, b) and served.vehicle == 2
+
+
+def test_what_a_peer_cannot_make_a_vehicle_take(vehicle, gcs_key, tmp_path, caplog):
+    key = gcs_key[0]
+    stranger = load_signing_key(generate_keypair(tmp_path / "stranger")[0])
+    offer = sign("mission", {"revision": 9, "mission": {"name": "m"}, "issued_at": 3000.0}, key)
+    cases = [
+        zone(stranger, "forged"),  # not the GCS's key
+        zone(key, "stale", issued_at=999.0),  # signed before the mission it is relayed for
+        zone(key, "other-vehicle", target=4),  # addressed to another vehicle
+        sign("command", {"revision": 5, "target_vehicle": "all", "kind": "rtl", "args": {}, "issued_at": 2000.0}, key),
+        offer,  # a mission is not a zone
+        zone(key, "bad-shape", args={"id": "bad-shape", "polygon": [[0, 0], [1, 1]]}),
+        b"\xc1 garbage",
+    ]
+    with caplog.at_level(logging.INFO):
+        assert vehicle._merge_constraints(1, relayed(*cases)) == 0
+    assert vehicle.zones == [] and vehicle.constraints_digest() == ""
+    assert vehicle.counters["rejected_gcs"] == 6  # all but the stale one, which is only out of date
+    assert "constraints.stale peer=1 id=stale" in caplog.text
+
+
+def test_sets_for_another_revision_or_sender_are_ignored(vehicle, gcs_key):
+    a = zone(gcs_key[0], "a")
+    assert vehicle._merge_constraints(1, relayed(a, revision=2)) == 0  # the peer flies another revision
+    assert vehicle._merge_constraints(3, relayed(a, vehicle=1)) == 0  # not the peer that was asked
+    assert vehicle.counters["dropped_messages"] == 1
+    assert vehicle._merge_constraints(1, b"not msgpack") == 0
+    assert vehicle.counters["dropped_messages"] == 2
+    vehicle.beliefs.mission = None
+    assert vehicle._merge_constraints(1, relayed(a)) == 0 and vehicle.zones == []
+
+
+def test_a_mission_preloaded_from_a_file_takes_zones_of_any_age(gcs_key, tmp_path):
+    v = Vehicle(Verifier(gcs_key[1]), StateStore(tmp_path / "s"), issued_at=None)
+    assert v._merge_constraints(1, relayed(zone(gcs_key[0], "old", issued_at=1.0))) == 1
+
+
+def test_the_digest_names_the_set_not_its_order(vehicle, gcs_key):
+    a, b = zone(gcs_key[0], "a", revision=1), zone(gcs_key[0], "b", revision=2)
+    other = Vehicle(vehicle.verifier, StateStore(vehicle.store.dir.parent / "other"))
+    vehicle._merge_constraints(1, relayed(a, b))
+    other._merge_constraints(1, relayed(b))
+    assert other.constraints_digest() != vehicle.constraints_digest()
+    other._merge_constraints(1, relayed(a))
+    assert other.constraints_digest() == vehicle.constraints_digest()
+    assert len(vehicle.constraints_digest()) == wire.DIGEST_HEX and constraint_digest([]) == ""
+    wire.VehicleState(vehicle=1, t=0.0, position=(0.0, 0.0), alt=0.0, fuel=1.0, mode="AUTO", intention="idle",
+                      committed=None, epoch=0, revision=3, constraints=vehicle.constraints_digest())
+
+
+def test_a_truncated_envelope_is_dropped_not_fatal(vehicle, gcs_key):
+    a = zone(gcs_key[0], "a")
+    with pytest.raises(PeerProtocolError):
+        vehicle.verifier.authentic(a[:-5])
+    assert vehicle._merge_constraints(1, relayed(a[:-5], a)) == 1 and vehicle.zones == ["a"]
