@@ -262,7 +262,7 @@ def report(mission_path: Path, state_dirs: list[Path], out_dir: Path, *, start: 
     m, step = rep.metrics, window.step_s
     t_exp = "never" if m.t_exp == float("inf") else f"{m.t_exp * step:g} s"
     print(f"{mission.name}: mission time {window.start_s:g}-{window.end_s:g} s, {m.observations} observations "
-          f"({duplicates} duplicates removed) by {len(rep.sequences)} vehicles", file=out)
+          f"by {len(rep.sequences)} vehicles (merged from {len(reads)} logs: every vehicle also logs its peers')", file=out)
     print(f"t_exp {t_exp}, idle_worst {m.idle_worst * step:g} s, mean ECI {m.eci_mean:.4g}, "
           f"worst ECI {m.eci_worst:.4g}, target utility mean {m.utility_mean:.4f} worst {m.utility_worst:.4f}",
           file=out)

@@ -189,7 +189,8 @@ def markdown(report: Report) -> str:
         f"# Mission report: {report.mission.name}", "",
         f"Window: mission time {w.start_s:g} s to {w.end_s:g} s ({w.steps} steps of {w.step_s:g} s); "
         f"{report.metrics.observations} observations by {len(report.sequences)} vehicles "
-        f"from {len(report.sources)} state directories ({report.duplicates} duplicates removed).", "",
+        f"from {len(report.sources)} state directories (each vehicle also logs its peers' observations: "
+        f"{report.duplicates} copies merged).", "",
         "| metric | value |", "|---|---|",
         f"| t_exp (every target observed once) | {t_exp} |",
         f"| idle_worst (longest gap of any target) | {m['idle_worst']} steps ({m['idle_worst_s']:g} s) |",
