@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
-from agentd.model.mission import Mission
+from agentd.model.mission import Mission, PlannerConfig, Rank
 from agentd.model.problem import FreeSpace, Problem
 from sitl.baselines import GreedyStrategy, TspCycleStrategy
 from sitl.batch import CentralStrategy, DsaStrategy, Strategy, simulate
@@ -33,6 +33,7 @@ from sitl.summary import PAPER, PAPER_EFFICIENCY, format_sweep, format_table, su
 
 SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission}
 STRATEGIES: tuple[str, ...] = ("decentralized", "centralized", "tsp-cycle", "greedy")
+RANKS: tuple[str, ...] = tuple(r.value for r in Rank)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,6 +47,7 @@ class ExperimentConfig:
     strategies: tuple[str, ...] = STRATEGIES
     epoch: str = "event"
     max_expansions: int = 48
+    rank: str | None = None  # the planner's ranking (planner.rank); None: the scenario's own
 
     def __post_init__(self) -> None:
         if not is_scenario(self.scenario):
@@ -57,6 +59,8 @@ class ExperimentConfig:
             raise ValueError(f"unknown strategies {unknown}; known: {', '.join(STRATEGIES)}")
         if self.epoch not in ("event", "periodic"):
             raise ValueError(f"epoch must be 'event' or 'periodic', got {self.epoch!r}")
+        if self.rank is not None and self.rank not in RANKS:
+            raise ValueError(f"rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,22 +94,30 @@ def is_scenario(name: str) -> bool:
     return name in SCENARIOS or name.endswith((".yaml", ".yml"))
 
 
-def scenario_problem(name: str, seed: int) -> tuple[Mission, Problem]:
-    """The mission of run ``seed`` and its planning problem (with the mission's own geometry for files)."""
+def scenario_problem(name: str, seed: int, rank: str | None = None) -> tuple[Mission, Problem]:
+    """The mission of run ``seed`` and its planning problem (with the mission's own geometry for files).
+
+    ``rank`` replaces the mission's ``planner.rank`` when given.
+    """
     if name in SCENARIOS:
         mission = SCENARIOS[name](seed)
+    else:
+        from agentd.model.template import load_mission
+
+        mission = load_mission(name)
+    if rank is not None:
+        mission = replace(mission, planner=PlannerConfig(rank=Rank(rank)))
+    if name in SCENARIOS:
         return mission, Problem(mission, FreeSpace())
     from agentd.model.geometry import Geometry
-    from agentd.model.template import load_mission
 
-    mission = load_mission(name)
     return mission, Problem(mission, Geometry.from_mission(mission))
 
 
 def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> RunOutcome:
     """Fly every strategy of ``config`` on run ``index``'s mission."""
     seed = config.seed + index
-    mission, problem = scenario_problem(config.scenario, seed)
+    mission, problem = scenario_problem(config.scenario, seed, config.rank)
     models, horizon = problem.utility.models, config.horizon
     metrics: dict[str, dict[str, Any]] = {}
     seconds: dict[str, float] = {}
@@ -209,6 +221,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--epoch", choices=("event", "periodic"), default="event", help="when decisions are taken")
     p.add_argument("--max-expansions", type=int, default=48, help="micro planner expansion budget")
+    p.add_argument("--rank", choices=RANKS, default=None,
+                   help="how the planner ranks itineraries, overriding the scenario's planner.rank "
+                        "(total: window utility, the paper's; rate: utility per step)")
     p.add_argument("--horizon-sweep", default=None, metavar="H1,H2,...",
                    help="repeat the summary at several horizons (use fewer --runs, e.g. 30)")
     return p
@@ -235,7 +250,7 @@ def _config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Experi
         parser.error(f"--strategies: unknown {', '.join(unknown) or '(none given)'}; known: {', '.join(STRATEGIES)}")
     return ExperimentConfig(scenario=args.scenario, runs=args.runs, horizon=args.horizon, seed=args.seed,
                             strategies=tuple(dict.fromkeys(strategies)), epoch=args.epoch,
-                            max_expansions=args.max_expansions)
+                            max_expansions=args.max_expansions, rank=args.rank)
 
 
 def _write_json(data: dict, paths: list[Path]) -> None:

@@ -93,7 +93,8 @@ def format_table(result: Mapping) -> str:
         rows.append([f"paper {name}", *(_cell(p[m], ".0f" if m in ("t_exp", "idle_worst") else fmt)
                                         for m, _, fmt in _COLUMNS), "—"])
     lines = [f"scenario {cfg['scenario']}: {cfg['runs']} runs x {cfg['horizon']} steps, seeds {cfg['seed']}.."
-             f"{cfg['seed'] + cfg['runs'] - 1}, epoch={cfg['epoch']}, max_expansions={cfg['max_expansions']}",
+             f"{cfg['seed'] + cfg['runs'] - 1}, epoch={cfg['epoch']}, max_expansions={cfg['max_expansions']}"
+             + (f", rank={cfg['rank']}" if cfg.get("rank") else ""),
              "mean ± Student-t 95% half-width over the runs", ""]
     lines += _grid(header, rows)
     for name, s in summaries.items():

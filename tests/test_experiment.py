@@ -63,7 +63,7 @@ def test_unknown_scenario_exits_2_and_lists_the_known_ones(tmp_path: Path, capsy
 
 
 @pytest.mark.parametrize("bad", [["--runs", "0"], ["--strategies", "decentralized,bogus"],
-                                 ["--horizon-sweep", "100,x"], ["--epoch", "sometimes"]])
+                                 ["--horizon-sweep", "100,x"], ["--epoch", "sometimes"], ["--rank", "best"]])
 def test_bad_options_exit_2(bad: list[str], tmp_path: Path, capsys) -> None:
     assert main(["paper-5.3", *bad, "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.strip()
@@ -78,6 +78,24 @@ def test_same_seed_same_numbers_whatever_the_worker_count(tmp_path: Path) -> Non
     assert _numbers(a) == _numbers(b) == _numbers(c)
     assert [r["seed"] for r in a["runs"]] == [40, 41, 42]
     assert not (tmp_path / "a" / "trajectories.png").exists()
+
+
+def test_rank_overrides_the_scenario_and_changes_the_decentralized_numbers(tmp_path: Path, capsys) -> None:
+    from agentd.model.mission import Rank
+    from sitl.experiment import scenario_problem
+
+    mission = str(Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml")
+    assert scenario_problem(mission, 0)[1].rank is Rank.RATE  # the shipped example asks for it
+    assert scenario_problem(mission, 0, "total")[1].rank is Rank.TOTAL
+    assert scenario_problem("paper-5.3", 0)[1].rank is Rank.TOTAL
+    common = ["paper-5.3", "--runs", "2", "--horizon", "200", "--workers", "1", "--no-plots",
+              "--strategies", "decentralized"]
+    assert main([*common, "--out", str(tmp_path / "total")]) == 0
+    assert main([*common, "--rank", "rate", "--out", str(tmp_path / "rate")]) == 0
+    assert "rank=rate" in capsys.readouterr().out
+    total, rate = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("total", "rate"))
+    assert rate["config"]["rank"] == "rate" and total["config"]["rank"] is None
+    assert _numbers(total) != _numbers(rate)
 
 
 def test_horizon_sweep_repeats_the_summary(tmp_path: Path, capsys) -> None:

@@ -81,3 +81,22 @@ def test_no_candidates_gives_the_empty_itinerary(paper_problem: Problem) -> None
 def test_bad_budget_is_rejected(paper_problem: Problem) -> None:
     with pytest.raises(PlanningError, match="max_expansions"):
         request(paper_problem, max_expansions=0)
+
+
+def test_rate_ranking_prefers_utility_per_step_and_reports_the_span(paper_problem: Problem) -> None:
+    from agentd.model.mission import PlannerConfig, Rank
+
+    rated = Problem(replace(paper_problem.mission, planner=PlannerConfig(rank=Rank.RATE)), FreeSpace())
+    req = request(paper_problem, now=100, last_obs=[0] * paper_problem.n)
+    total, rate = best_plan(paper_problem, req), best_plan(rated, req)
+    assert total.visits and rate.visits
+    for it in (total, rate):  # span: from the start (now) to the last observation's completion
+        assert it.span == it.visits[-1].done - 100
+    # each ranking's pick is the best of the candidates by its own merit, and the two disagree here
+    every = list(plan(paper_problem, replace(req, max_expansions=48))) + list(plan(rated, req))
+    assert total.merit(Rank.TOTAL) == pytest.approx(max(it.merit(Rank.TOTAL) for it in every))
+    assert rate.merit(Rank.RATE) == pytest.approx(max(it.merit(Rank.RATE) for it in every))
+    assert rate.merit(Rank.RATE) > total.merit(Rank.RATE) and total.score > rate.score
+    assert len(rate.visits) < len(total.visits)
+    anytime = [it.merit(Rank.RATE) for it in plan(rated, req)]
+    assert anytime == sorted(anytime)  # still anytime: every yield improves on the last, by the rank in force

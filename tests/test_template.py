@@ -211,6 +211,17 @@ def test_dsa_p_and_n_neg(tmp_path: Path) -> None:
     check(tmp_path, put("dsa.n_neg", 0), "dsa.n_neg", "expected an integer >= 1")
 
 
+def test_planner_rank(tmp_path: Path) -> None:
+    from agentd.model.mission import Rank
+
+    assert parse_mission(base(), source="x").planner.rank is Rank.TOTAL  # the paper's, unless asked
+    d = base()
+    d["planner"] = {"rank": "rate"}
+    assert parse_mission(d, source="x").planner.rank is Rank.RATE
+    check(tmp_path, put("planner.rank", "fastest"), "planner.rank", "total, rate")
+    check(tmp_path, put("planner.depth", 3), "planner.depth", "unknown key; expected one of: rank")
+
+
 def test_times_are_whole_steps(tmp_path: Path) -> None:
     for field in ("t_obs", "t_w", "epoch_s"):
         check(tmp_path, lambda d, f=field: d.update({"step_s": 0.5, f: 1.25}), field, "multiple of step_s = 0.5 s")

@@ -137,7 +137,7 @@ class NegotiationDriver:
                 self.counters["planner_cuts"] += int(run.cut)
                 if run.candidates:
                     library.fill(run.candidates)
-                picked = choose(run.candidates, goal, valid) or Itinerary(
+                picked = choose(run.candidates, goal, valid, problem.rank) or Itinerary(
                     vehicle=self.vehicle, visits=(situation.committed,) if situation.committed else (),
                     committed=situation.committed is not None)
                 action = self.negotiator.on_plan(picked)

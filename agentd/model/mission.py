@@ -152,6 +152,18 @@ class GoalConfig:
     w_threat: float = 0.0
 
 
+class Rank(enum.Enum):
+    """How the micro planner ranks candidate itineraries (docs/MODEL.md, "Ranking itineraries")."""
+
+    TOTAL = "total"  # the window utility of eq. 12 less the threat penalty (the paper)
+    RATE = "rate"  # that score per step the itinerary takes
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannerConfig:
+    rank: Rank = Rank.TOTAL
+
+
 @dataclass(frozen=True, kw_only=True)
 class Vehicle:
     id: int
@@ -182,6 +194,7 @@ class Mission:
     fuel: FuelConfig
     goal: GoalConfig
     nfz_margin_m: float = 0.0  # metres every path keeps from every no-fly zone
+    planner: PlannerConfig = PlannerConfig()
 
     def target(self, target_id: str) -> Target:
         for t in self.targets:

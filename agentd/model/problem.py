@@ -64,6 +64,7 @@ class Problem:
         self.t_obs = mission.steps(mission.t_obs)
         self.t_w = mission.steps(mission.t_w)
         self.epoch_steps = max(1, mission.steps(mission.epoch_s))
+        self.rank = mission.planner.rank
         self.utility = UtilityModel(event_models(mission), mission.beta)
         self.fuel = FuelModel(capacity=mission.fuel.capacity, burn_per_m=mission.fuel.burn_per_m, f_min=mission.fuel.f_min)
         self.homes: dict[int, Point] = {v.id: v.home for v in mission.vehicles}

@@ -73,6 +73,7 @@ def retime(
         else:
             first_m, first_steps, first_x = problem.legs_from(situation.position)
     steps_row, m_row, x_row = first_steps, first_m, first_x
+    start = time
     utility = exposure = metres = 0.0
     seen = {v.target for v in visits}
     for k in targets:
@@ -90,7 +91,7 @@ def retime(
         time, at = done, k
         steps_row, m_row, x_row = problem.leg_steps[k], problem.leg_m[k], problem.leg_exposure[k]
     return Itinerary(vehicle=situation.vehicle, visits=tuple(visits), committed=situation.committed is not None,
-                     utility=utility, exposure=exposure, flight_m=metres)
+                     utility=utility, exposure=exposure, flight_m=metres, span=time - start)
 
 
 def commitment_filter(

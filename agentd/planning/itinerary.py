@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agentd.model.mission import Point
+from agentd.model.mission import Point, Rank
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -30,11 +30,16 @@ class Itinerary:
     utility: float = 0.0  # eq. 12 marginal window utility of the negotiable visits
     exposure: float = 0.0  # threat penalty (sum of penalty x metres inside threats)
     flight_m: float = 0.0  # metres flown by the negotiable visits
+    span: int = 0  # steps from the start of the negotiable visits to the last one's completion
 
     @property
     def score(self) -> float:
-        """What the micro planner maximizes: utility less the threat penalty."""
+        """Utility less the threat penalty: what the micro planner maximizes under ``Rank.TOTAL``."""
         return self.utility - self.exposure
+
+    def merit(self, rank: Rank) -> float:
+        """How the planner and the Broker's min-ECI goal rank this itinerary (docs/MODEL.md)."""
+        return self.score / (self.span + 1) if rank is Rank.RATE else self.score
 
     @property
     def head(self) -> Visit | None:
@@ -66,6 +71,7 @@ class Itinerary:
             utility=self.utility,
             exposure=self.exposure,
             flight_m=self.flight_m,
+            span=self.span,
         )
 
 

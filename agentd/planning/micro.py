@@ -7,9 +7,11 @@ window ``[now, now + t_w]`` and that leaves enough fuel to get home above
 ``f_min``. A node's score is the agent's marginal window utility (eq. 11-12,
 ``UtilityModel.gain``) less the threat penalty of its legs. Nodes leave a
 priority queue best score-rate first (score per step of time used, so long
-and short itineraries compete fairly); every node whose score beats the best
+and short itineraries compete fairly); every node whose *merit* beats the best
 so far is *yielded*, so the caller can stop the generator at any moment and
-keep the best itinerary found. ``max_expansions`` bounds the work
+keep the best itinerary found. The merit is the mission's ``planner.rank``:
+the score itself (``total``, the paper's) or the score-rate (``rate``), see
+``Itinerary.merit``. ``max_expansions`` bounds the work
 deterministically; the daemon also cuts it at its deadline.
 """
 
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
 
 from agentd.errors import PlanningError
+from agentd.model.mission import Rank
 from agentd.model.problem import Problem
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 
@@ -90,12 +93,15 @@ def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | N
     f_min = fuel_model.f_min
     fuel_on = fuel_model.enabled
 
+    by_rate = problem.rank is Rank.RATE
+
     def itinerary(node: _Node) -> Itinerary:
         return Itinerary(vehicle=vid, visits=prefix + node.visits, committed=bool(prefix),
-                         utility=node.utility, exposure=node.exposure, flight_m=node.metres)
+                         utility=node.utility, exposure=node.exposure, flight_m=node.metres,
+                         span=node.time - start_time)
 
     root = _Node(0.0, 0.0, 0.0, 0.0, start_time, at, fuel, 0, ())
-    best = root
+    best_merit = 0.0
     yield itinerary(root)
     counter = 0
     heap: list[tuple[float, int, _Node]] = [(0.0, 0, root)]
@@ -128,11 +134,12 @@ def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | N
             score = utility - exposure
             child = _Node(score, utility, exposure, node.metres + metres, done, k, fuel_left,
                           node.mask | bit, node.visits + (Visit(target=k, arrive=arrive, done=done),))
-            if score > best.score:
-                best = child
+            rate = score / (done - start_time + 1)
+            merit = rate if by_rate else score
+            if merit > best_merit:
+                best_merit = merit
                 yield itinerary(child)
             counter += 1
-            rate = score / (done - start_time + 1)
             heapq.heappush(heap, (-rate, counter, child))
 
 

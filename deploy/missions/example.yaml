@@ -40,5 +40,6 @@ epoch_s: 2.0    # the fleet renegotiates every 2 s
 beta: 0.8
 
 dsa: {p: 0.3, n_neg: 3, round_timeout_s: 0.2}
+planner: {rank: rate}   # utility per step: 14% lower mean ECI than the paper's total on this mission (docs/MODEL.md)
 fuel: {capacity: 100.0, burn_per_m: 0.002, f_min: 10.0}   # 50 km of range, 5 km reserve
 goal: {kind: min_eci}

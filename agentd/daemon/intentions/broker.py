@@ -31,7 +31,8 @@ class Broker:
             reaction.data.pop("outcome", None)  # replan locally (at most once, by the table)
             await a.enable(a.keep_commitment_only())
             return "invalid"
-        picked = choose(a.library.items, a.beliefs.goal, a.valid)
+        assert a.beliefs.problem is not None  # can_plan() holds only with a mission
+        picked = choose(a.library.items, a.beliefs.goal, a.valid, a.beliefs.problem.rank)
         if picked is None:
             return "invalid"
         a.adopt_tail(picked)
