@@ -62,6 +62,14 @@ def _flags(s: Status) -> str:
     return " ".join(flags) or MISSING
 
 
+def _zones(s: Status) -> str:
+    """The no-fly zones and threats added in flight that this vehicle holds (a laggard shows fewer)."""
+    zones = s.get("constraints")
+    if not isinstance(zones, (list, tuple)) or not zones:
+        return MISSING
+    return ",".join(str(z) for z in zones)
+
+
 COLUMNS: tuple[tuple[str, Callable[[Status], str]], ...] = (
     ("VEHICLE", lambda s: _text(s.get("vehicle"))),
     ("MODE", lambda s: _text(s.get("mode"))),
@@ -73,6 +81,7 @@ COLUMNS: tuple[tuple[str, Callable[[Status], str]], ...] = (
     ("DL-MISSES", _counter("deadline_misses")),
     ("DROPPED", _counter("dropped_messages")),
     ("RND-TIMEOUTS", _counter("rounds_timed_out")),
+    ("ZONES", _zones),
     ("FLAGS", _flags),
 )
 

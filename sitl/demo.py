@@ -32,7 +32,8 @@ def _line(vid: int, st: dict) -> str:  # type: ignore[type-arg]
     return (f"  v{vid}  {st.get('mode', '?'):<14} {str(st.get('committed') or '-'):<10} "
             f"({pos[0]:6.0f},{pos[1]:6.0f})  fuel {fuel if fuel is None else round(fuel, 1)!s:>5}  "
             f"obs {c.get('observations_published', 0):>3}  epoch {st.get('epoch', -1):>4}  "
-            f"misses {c.get('deadline_misses', 0)}  rounds-timed-out {c.get('rounds_timed_out', 0)}")
+            f"misses {c.get('deadline_misses', 0)}  rounds-timed-out {c.get('rounds_timed_out', 0)}  "
+            f"zones {','.join(map(str, st.get('constraints') or [])) or '-'}")
 
 
 def _gcs(fleet: Fleet, *args: str) -> subprocess.CompletedProcess[str]:

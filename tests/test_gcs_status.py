@@ -10,7 +10,7 @@ def test_flags_show_recall_low_fuel_link_loss_and_failed_peers():
          "position": [120.4, -3.6], "alt": 59.7, "epoch": 41, "recalled": True, "low_fuel": True, "link_ok": False,
          "failures": [1, 4], "counters": {"deadline_misses": 0, "dropped_messages": 12, "rounds_timed_out": 5}}
     header, row = render_table([s]).splitlines()
-    assert row.split() == ["3", "AUTO.RTL", "safe_path", "-", "10.0", "120,-4", "@60m", "41", "0", "12", "5",
+    assert row.split() == ["3", "AUTO.RTL", "safe_path", "-", "10.0", "120,-4", "@60m", "41", "0", "12", "5", "-",
                            "RTL", "LOW-FUEL", "NO-LINK", "lost:1,4"]
 
 
