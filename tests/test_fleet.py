@@ -248,6 +248,10 @@ def test_a_replacement_vehicle_gets_the_zones_added_before_it_joined(fleet: Flee
     assert re.search(r"constraint\.recovered from=vehicle-\d kind=nfz_add id=crane", fleet.log(f"agentd-{vid}")[start:])
     # the whole fleet agrees on the zone set again: the same digest everywhere, so no more catch-up queries
     assert _wait_for(lambda: len({tuple(s["constraints"]) for s in status(fleet).values()}) == 1, 10)
+    time.sleep(3.0)  # one query interval for any in flight
+    before = {v: s["counters"]["catchup_queries"] for v, s in status(fleet).items()}
+    time.sleep(3.0)
+    assert {v: s["counters"]["catchup_queries"] for v, s in status(fleet).items()} == before
 
 
 def test_a_vehicle_cut_off_during_an_upload_and_a_new_zone_catches_up(fleet: Fleet) -> None:

@@ -76,7 +76,7 @@ class Agent(Inbound, Catchup):
         self.flight = FlightDirector(autopilot, clock, altitude_m=0.0, speed_mps=1.0, on_observed=self._observed)
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
-                                         "observations_published": 0, "missions_accepted": 0}
+                                         "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0}
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()

@@ -93,6 +93,7 @@ class Catchup:
         if now - self._last_catchup.get(what, -QUERY_INTERVAL_S) < QUERY_INTERVAL_S:
             return False
         self._last_catchup[what] = now
+        self.counters["catchup_queries"] += 1
         return True
 
     async def _recover_mission_from_peers(self: "Agent") -> None:
