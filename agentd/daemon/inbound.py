@@ -93,6 +93,8 @@ class Inbound:
             self.verifier.accept(verified)
             return verified
         except PeerProtocolError as e:
+            if getattr(e, "reason", None) == "duplicate":
+                return None  # a re-announcement or a peer re-serving what we hold: benign (the verifier logs it)
             self.counters["rejected_gcs"] += 1
             log.warning("gcs.rejected kind=%s reason=%s", kind, e)
             return None
