@@ -17,7 +17,7 @@ def test_help_explains_every_option() -> None:
     r = agentd("--help")
     assert r.returncode == 0
     for flag in ("--id", "--fleet", "--zenoh-config", "--mavlink", "--mission", "--state-dir", "--log-level",
-                 "--log-format", "--planning-budget", "--trusted-keys"):
+                 "--log-format", "--planning-budget", "--trusted-keys", "--zenoh-acl"):
         assert flag in r.stdout
 
 
@@ -45,3 +45,13 @@ def test_a_bad_mission_file_names_the_file(tmp_path: Path) -> None:
 def test_bad_flag_values_exit_2() -> None:
     r = agentd("--id", "0")
     assert r.returncode == 2 and "--id" in r.stderr
+
+
+def test_a_missing_or_malformed_acl_is_named_and_refused(tmp_path: Path) -> None:
+    r = agentd("--id", "1", "--mission", str(MISSION), "--state-dir", str(tmp_path / "s"),
+               "--zenoh-acl", str(tmp_path / "nope.json5"))
+    assert r.returncode == 1 and "nope.json5" in r.stderr, r.stderr
+    bad = tmp_path / "acl.json5"
+    bad.write_text("{enabled: maybe,")
+    r = agentd("--id", "1", "--mission", str(MISSION), "--state-dir", str(tmp_path / "s"), "--zenoh-acl", str(bad))
+    assert r.returncode == 1 and "bad Zenoh configuration" in r.stderr, r.stderr

@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mavlink", default=None,
                    help="autopilot link URL: udpin:HOST:PORT (listen) or udpout:HOST:PORT (default: udpin:127.0.0.1:14540+N)")
     p.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 config file (peer mode and scouting off unless it says otherwise)")
+    p.add_argument("--zenoh-acl", type=Path,
+                   help="Zenoh access-control block (python -m agentd.transport.acl writes one) replacing the config's; "
+                        "needs mTLS links to identify peers (deploy/zenoh/README.md)")
     p.add_argument("--listen", action="append", default=[], help="Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of a peer to connect to (repeatable)")
     p.add_argument("--trusted-keys", action="append", type=Path, default=[],
@@ -109,7 +112,7 @@ def main(argv: list[str]) -> int:
             vehicle_id=args.id, fleet=args.fleet, mission=mission, mission_path=args.mission,
             state_dir=args.state_dir or Path("state") / f"vehicle-{args.id}",
             mavlink_url=args.mavlink or f"udpin:127.0.0.1:{14540 + args.id}",
-            zenoh_config=args.zenoh_config, listen=tuple(args.listen), connect=tuple(args.connect),
+            zenoh_config=args.zenoh_config, zenoh_acl=args.zenoh_acl, listen=tuple(args.listen), connect=tuple(args.connect),
             trusted_keys=tuple(args.trusted_keys), speedup=args.speedup, clock_epoch=args.clock_epoch,
             on_exit=args.on_exit, deadline_s=args.deadline, br_time_s=args.br_time, safe_path_s=args.safe_path_time,
             broker_s=args.broker_time, planning_s=args.planning_budget, tick_s=args.tick,
@@ -174,7 +177,8 @@ async def run(cfg, network) -> int:  # type: ignore[no-untyped-def]
     if stored is not None and cfg.mission is None:
         o = stored.mission.get("origin", {})
         origin = GeoOrigin(lat=float(o.get("lat", 0.0)), lon=float(o.get("lon", 0.0)), alt=float(o.get("alt", 0.0)))
-    transport = await ZenohTransport.open(make_config(cfg.zenoh_config, listen=cfg.listen, connect=cfg.connect))
+    transport = await ZenohTransport.open(make_config(cfg.zenoh_config, listen=cfg.listen, connect=cfg.connect,
+                                                      acl_file=cfg.zenoh_acl))
     autopilot = Autopilot(cfg.mavlink_url, origin=origin, source_system=companion_system_id(cfg.vehicle_id),
                           target_system=cfg.vehicle_id)
     agent = Agent(cfg, transport=transport, autopilot=autopilot, store=store, clock=clock, network=network,

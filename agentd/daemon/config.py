@@ -18,6 +18,7 @@ class DaemonConfig:
     state_dir: Path = Path("state")
     mavlink_url: str = ""
     zenoh_config: Path | None = None
+    zenoh_acl: Path | None = None  # an access_control block replacing the config's
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     trusted_keys: tuple[Path, ...] = ()
