@@ -40,7 +40,7 @@ MAX_ITINERARY = 512  # visits in one proposal
 MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)
 MAX_CONSTRAINTS = 256  # signed commands in one constraint set
 DIGEST_HEX = 16  # characters of a constraint-set digest
-COMMAND_KINDS = ("threat_add", "nfz_add", "rtl", "hold", "resume", "goal")
+COMMAND_KINDS = ("threat_add", "nfz_add", "threat_remove", "nfz_remove", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
 
 

@@ -32,6 +32,7 @@ Examples:
   gcs upload deploy/missions/example.yaml --key keys/gcs.key --connect tcp/127.0.0.1:7501
   gcs status --connect tcp/127.0.0.1:7501
   gcs nfz add --id crane --polygon "100,100 140,100 140,150" --key keys/gcs.key
+  gcs nfz remove --id crane --key keys/gcs.key
   gcs rtl --vehicle 2 --key keys/gcs.key
   gcs report --mission deploy/missions/example.yaml --state-dir state/vehicle-1 --out out/report
 See docs/GCS.md for every command.
@@ -100,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--penalty", type=float, default=1.0, help="cost per metre flown inside (default 1)")
         _vehicle(p)
         _key(p)
+        p = add("remove", f"lift a {'no-fly zone' if noun == 'nfz' else 'threat'} added in flight", group)
+        p.add_argument("--id", required=True, help="the id it was added with (template zones change with a new upload)")
+        _vehicle(p)
+        _key(p)
 
     for name, help_ in SIMPLE_COMMANDS.items():
         p = add(name, help_)
@@ -161,7 +166,9 @@ async def execute(args: argparse.Namespace, *, opener: Opener | None = None, out
     if c == "watch":
         return await operations.watch(config, interval=args.interval, duration=args.duration, opener=opener, out=out)
     target = messages.parse_vehicle(args.vehicle)
-    if c == "nfz":
+    if c in ("nfz", "threat") and args.action == "remove":
+        kind, cmd_args = f"{c}_remove", messages.zone_id_args(args.id, source=f"{c} remove")
+    elif c == "nfz":
         kind, cmd_args = "nfz_add", messages.nfz_args(args.id, args.polygon)
     elif c == "threat":
         kind, cmd_args = "threat_add", messages.threat_args(args.id, args.polygon, args.penalty)

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 from agentd.errors import MissionError
 from agentd.model.mission import Goal, Mission
-from agentd.model.template import mission_to_dict, parse_no_fly_zone, parse_threat
+from agentd.model.template import mission_to_dict, parse_no_fly_zone, parse_threat, parse_zone_id
 from agentd.wire import Command, MissionOffer
 from gcs.errors import UsageError
 
@@ -85,6 +85,13 @@ def nfz_args(zone_id: str, polygon: str, *, option: str = "--polygon", source: s
     """The args of an ``nfz_add`` command, validated as the vehicles will (parse_no_fly_zone)."""
     args: dict[str, Any] = {"id": zone_id, "polygon": parse_polygon(polygon, option)}
     parse_no_fly_zone(args, source=source)
+    return args
+
+
+def zone_id_args(zone_id: str, *, source: str) -> dict[str, Any]:
+    """The args of an ``nfz_remove`` / ``threat_remove`` command, validated as the vehicles will."""
+    args: dict[str, Any] = {"id": zone_id}
+    parse_zone_id(args, source=source)
     return args
 
 

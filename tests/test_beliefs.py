@@ -10,7 +10,7 @@ import pytest
 from agentd.autopilot import Telemetry
 from agentd.daemon.beliefs import REVISION_TABLE, Beliefs, install_mission, revise
 from agentd.daemon.perceptions import (EpochTick, EventKind, MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand,
-                                       PeerObservation, PeerPresence, Perception, TelemetryUpdate)
+                                       PeerObservation, PeerPresence, Perception, TelemetryUpdate, ZonesLifted)
 from agentd.model.mission import FuelConfig, NoFlyZone, Threat
 from agentd.model.template import load_mission
 from agentd.wire import Command, Observation
@@ -56,6 +56,21 @@ def test_new_no_fly_zone_and_threat_rebuild_the_geometry_and_keep_idleness() -> 
     threat = Threat(id="h", polygon=((0.0, 0.0), (50.0, 0.0), (50.0, 50.0), (0.0, 50.0)), penalty=1.0)
     assert [e.kind for e in revise(b, NewThreat(threat=threat), 21.0)] == [EventKind.THREAT]
     assert b.geometry.exposure(((10.0, 10.0), (40.0, 10.0))) == pytest.approx(30.0)
+
+
+def test_lifted_zones_free_their_space_and_leave_the_template_alone() -> None:
+    b = beliefs()
+    b.last_obs[2] = 77
+    zone = NoFlyZone(id="z", polygon=((300.0, 430.0), (380.0, 430.0), (380.0, 470.0), (300.0, 470.0)))
+    threat = Threat(id="h", polygon=((0.0, 0.0), (50.0, 0.0), (50.0, 50.0), (0.0, 50.0)), penalty=1.0)
+    revise(b, NewNoFlyZone(zone=zone), 20.0)
+    revise(b, NewThreat(threat=threat), 21.0)
+    events = revise(b, ZonesLifted(no_fly_zones=frozenset({"z"}), threats=frozenset({"h"})), 22.0)
+    assert [e.kind for e in events] == [EventKind.COMMAND]
+    assert b.geometry.is_free((340.0, 450.0)) and b.geometry.exposure(((10.0, 10.0), (40.0, 10.0))) == 0.0
+    assert [z.id for z in b.mission.no_fly_zones] == ["block-a"] and [t.id for t in b.mission.threats] == ["crowd"]
+    assert not b.geometry.is_free((320.0, 300.0))  # the template's block is still there
+    assert b.last_obs[2] == 77 and b.problem.geometry is b.geometry
 
 
 def test_commands_change_the_desires() -> None:

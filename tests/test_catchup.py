@@ -16,8 +16,9 @@ from typing import Any
 import pytest
 
 from agentd import wire
-from agentd.daemon.catchup import Catchup, constraint_digest
-from agentd.errors import PeerProtocolError
+from agentd.daemon.catchup import Catchup, active_zones, constraint_digest
+from agentd.daemon.perceptions import ZonesLifted
+from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_no_fly_zone, parse_threat
 from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign
 from agentd.store import StateStore
@@ -39,8 +40,14 @@ class Vehicle(Catchup):
         self.beliefs = _Beliefs()
         self.counters = {"rejected_gcs": 0, "dropped_messages": 0}
         self._constraints: list[dict[str, Any]] = []
+        self._applied: dict[tuple[str, str], dict[str, Any]] = {}
+        self._template_zones = {("nfz", "block-a")}
         self._mission_issued_at = issued_at
-        self.zones: list[str] = []
+        self.zones: list[str] = []  # what the beliefs would hold: added, minus lifted
+        self.queue = self
+
+    def put_nowait(self, perception: ZonesLifted) -> None:  # the agent's queue: only lifts come this way here
+        self.zones = [z for z in self.zones if z not in perception.no_fly_zones | perception.threats]
 
     def _add_constraint(self, kind: str, args: dict[str, Any]) -> None:
         zone = parse_no_fly_zone(args, source="t") if kind == "nfz_add" else parse_threat(args, source="t")
@@ -141,3 +148,65 @@ def test_a_truncated_envelope_is_dropped_not_fatal(vehicle, gcs_key):
     with pytest.raises(PeerProtocolError):
         vehicle.verifier.authentic(a[:-5])
     assert vehicle._merge_constraints(1, relayed(a[:-5], a)) == 1 and vehicle.zones == ["a"]
+
+
+def removal(key, zid: str, *, revision: int, issued_at: float, kind: str = "nfz_remove") -> bytes:
+    return sign("command", {"revision": revision, "target_vehicle": "all", "kind": kind, "args": {"id": zid},
+                            "issued_at": issued_at}, key)
+
+
+def test_a_removal_lifts_the_zone_and_the_latest_command_decides_in_any_order(vehicle, gcs_key):
+    key = gcs_key[0]
+    add = zone(key, "crane", revision=1, issued_at=2000.0)
+    lift = removal(key, "crane", revision=2, issued_at=2001.0)
+    again = zone(key, "crane", revision=3, issued_at=2002.0, args={"id": "crane", "polygon": [[0, 0], [5, 0], [5, 5]]})
+    vehicle._merge_constraints(1, relayed(add))
+    assert vehicle.zones == ["crane"] and vehicle.constraint_ids() == ["crane"]
+    vehicle._merge_constraints(1, relayed(lift))
+    assert vehicle.zones == [] and vehicle.constraint_ids() == []
+    vehicle._merge_constraints(1, relayed(again))  # re-added with a new shape
+    assert vehicle.zones == ["crane"] and vehicle._applied[("nfz", "crane")]["args"]["polygon"][1] == [5, 0]
+    # another vehicle hears the same three commands in the opposite order and ends with the same zones
+    other = Vehicle(vehicle.verifier, StateStore(vehicle.store.dir.parent / "other"))
+    for cmd in (again, lift, add):
+        other._merge_constraints(1, relayed(cmd))
+    assert other.zones == ["crane"] and other.constraints_digest() == vehicle.constraints_digest()
+    assert other._applied[("nfz", "crane")]["args"] == vehicle._applied[("nfz", "crane")]["args"]
+
+
+def test_latest_wins_ties_keep_the_zone_and_families_are_separate():
+    def e(kind, zid, at, rev=1):
+        return {"kind": kind, "args": {"id": zid, "polygon": SQUARE}, "issued_at": at, "revision": rev}
+
+    assert list(active_zones([e("nfz_add", "a", 1.0), e("nfz_remove", "a", 2.0)])) == []
+    assert list(active_zones([e("nfz_remove", "a", 2.0), e("nfz_add", "a", 1.0)])) == []
+    assert list(active_zones([e("nfz_add", "a", 3.0), e("nfz_remove", "a", 2.0)])) == [("nfz", "a")]
+    assert list(active_zones([e("nfz_remove", "a", 2.0), e("nfz_add", "a", 2.0)])) == [("nfz", "a")]  # tie: keep it
+    # a threat and a no-fly zone may share an id: lifting one leaves the other
+    assert list(active_zones([e("nfz_add", "a", 1.0), e("threat_add", "a", 1.0), e("threat_remove", "a", 2.0)])) \
+        == [("nfz", "a")]
+
+
+def test_template_zones_are_neither_shadowed_nor_lifted_in_flight(vehicle, gcs_key):
+    key = gcs_key[0]
+    assert vehicle._merge_constraints(1, relayed(removal(key, "block-a", revision=1, issued_at=2000.0))) == 0
+    assert vehicle._merge_constraints(1, relayed(zone(key, "block-a"))) == 0
+    assert vehicle.counters["rejected_gcs"] == 2 and vehicle._constraints == []
+    with pytest.raises(MissionError, match="zone of the mission template"):
+        vehicle._check_zone_command(wire.Command(revision=1, target_vehicle="all", kind="nfz_remove",
+                                                 args={"id": "block-a"}, issued_at=0.0))
+    with pytest.raises(MissionError, match="id"):
+        vehicle._check_zone_command(wire.Command(revision=1, target_vehicle="all", kind="threat_remove",
+                                                 args={"name": "x"}, issued_at=0.0))
+
+
+def test_kept_commands_are_resumed_and_unreadable_ones_skipped(vehicle, gcs_key, caplog):
+    key = gcs_key[0]
+    vehicle._merge_constraints(1, relayed(zone(key, "a", revision=1), zone(key, "b", revision=2),
+                                          removal(key, "a", revision=3, issued_at=2001.0)))
+    saved = vehicle.store.load_constraints(3)
+    restarted = Vehicle(vehicle.verifier, vehicle.store)
+    with caplog.at_level(logging.ERROR):
+        restarted._resume_constraints(saved + [{"kind": "selfdestruct", "args": {}}, {"kind": "nfz_add", "args": {"id": 3}}])
+    assert restarted.zones == ["b"] and restarted.constraints_digest() == vehicle.constraints_digest()
+    assert caplog.text.count("store.constraint_unreadable") == 2

@@ -279,4 +279,20 @@ def test_a_vehicle_cut_off_during_an_upload_and_a_new_zone_catches_up(fleet: Fle
     assert fleet.agents[vid].poll() is None
 
 
+
+def test_a_lifted_zone_is_lifted_everywhere(fleet: Fleet) -> None:
+    keys = fleet.workdir / "keys"
+    r = gcs(fleet, "nfz", "remove", "--id", "fence", "--key", str(keys / "gcs.key"))
+    assert r.returncode == 0, r.stderr
+    assert _wait_for(lambda: all(s["constraints"] == [] for s in status(fleet).values()), 20), \
+        {v: s["constraints"] for v, s in status(fleet).items()}
+    assert all("constraint.lifted kind=nfz id=fence" in fleet.log(f"agentd-{v}") for v in fleet.vehicles)
+    # a template zone cannot be lifted by command: every vehicle refuses it and keeps flying around it
+    before = {v: s["counters"]["rejected_gcs"] for v, s in status(fleet).items()}
+    r = gcs(fleet, "nfz", "remove", "--id", "block-a", "--key", str(keys / "gcs.key"))
+    assert r.returncode == 0, r.stderr
+    assert _wait_for(lambda: all(s["counters"]["rejected_gcs"] > before[v] for v, s in status(fleet).items()), 20)
+    assert "zone of the mission template" in fleet.log("agentd-1")
+
+
 FENCE = [(420.0, 500.0), (470.0, 500.0), (470.0, 540.0), (420.0, 540.0)]

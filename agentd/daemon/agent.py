@@ -80,7 +80,9 @@ class Agent(Inbound, Catchup):
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
-        self._constraints: list[dict[str, Any]] = []  # zones added in flight to the current mission
+        self._constraints: list[dict[str, Any]] = []  # zone commands (adds, removes) taken for the current mission
+        self._applied: dict[tuple[str, str], dict[str, Any]] = {}  # (nfz|threat, id) -> the add in the beliefs
+        self._template_zones: set[tuple[str, str]] = set()  # the mission template's own zones
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
         self._decls: list[Any] = []
@@ -109,12 +111,7 @@ class Agent(Inbound, Catchup):
             self._mission_envelope = self._mission_issued_at = None
             self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
         if self.beliefs.mission is not None:
-            for c in self.store.load_constraints(self.beliefs.revision):
-                try:
-                    self._add_constraint(str(c.get("kind")), c.get("args") or {})
-                    self._constraints.append(c)
-                except MissionError as e:
-                    log.error("store.constraint_unreadable error=%s", e)
+            self._resume_constraints(self.store.load_constraints(self.beliefs.revision))
             if self._constraints:
                 log.info("store.resumed constraints=%d", len(self._constraints))
         observations = self.store.load_observations()
@@ -245,7 +242,10 @@ class Agent(Inbound, Catchup):
 
     def _new_mission(self) -> None:
         b = self.beliefs
-        self._constraints = []  # zones added in flight belonged to the previous mission
+        self._constraints, self._applied = [], {}  # zones added in flight belonged to the previous mission
+        assert b.mission is not None
+        self._template_zones = ({("nfz", z.id) for z in b.mission.no_fly_zones}
+                                | {("threat", z.id) for z in b.mission.threats})
         assert b.mission is not None and b.problem is not None
         self.counters["missions_accepted"] += 1
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")

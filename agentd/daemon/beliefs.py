@@ -32,6 +32,7 @@ from agentd.daemon.perceptions import (
     PeerState,
     Perception,
     TelemetryUpdate,
+    ZonesLifted,
 )
 from agentd.wire import Proposal, VehicleState
 
@@ -184,6 +185,14 @@ def _threat(b: Beliefs, p: NewThreat, t: float) -> list[Event]:
     return [Event(kind=EventKind.THREAT, t=t, detail=p.threat.id)]
 
 
+def _zones_lifted(b: Beliefs, p: ZonesLifted, t: float) -> list[Event]:
+    assert b.mission is not None
+    mission = replace(b.mission, no_fly_zones=tuple(z for z in b.mission.no_fly_zones if z.id not in p.no_fly_zones),
+                      threats=tuple(z for z in b.mission.threats if z.id not in p.threats))
+    _rebuild(b, mission, Geometry.from_mission(mission))
+    return [Event(kind=EventKind.COMMAND, t=t, detail="zones lifted: " + ",".join(sorted(p.no_fly_zones | p.threats)))]
+
+
 def _peer_proposal(b: Beliefs, p: PeerProposal, t: float) -> list[Event]:
     peer = b.peers.setdefault(p.proposal.vehicle, PeerBelief())
     peer.proposal = p.proposal
@@ -217,6 +226,7 @@ REVISION_TABLE: dict[type, Callable[[Beliefs, object, float], list[Event]]] = {
     OperatorCommand: _command,  # type: ignore[dict-item]
     NewNoFlyZone: _nfz,  # type: ignore[dict-item]
     NewThreat: _threat,  # type: ignore[dict-item]
+    ZonesLifted: _zones_lifted,  # type: ignore[dict-item]
     PeerProposal: _peer_proposal,  # type: ignore[dict-item]
     PeerObservation: _peer_obs,  # type: ignore[dict-item]
     PeerState: _peer_state,  # type: ignore[dict-item]

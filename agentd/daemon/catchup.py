@@ -12,14 +12,18 @@ peer's state:
   answers with the GCS's signed envelope, and take it through the normal
   mission path (signature, replay guard, validation);
 - the *same* revision with a *different* zone digest means one of us missed a
-  zone: we query that peer's ``v/<id>/constraints`` and take every signed
-  ``nfz_add`` / ``threat_add`` we do not hold yet. The peer only relays; each
-  envelope's GCS signature is checked here (``Verifier.authentic``), so a peer
-  can withhold a zone but never invent one. A relayed zone applies to our
-  mission only if the GCS signed it no earlier than it signed that mission.
+  zone: we query that peer's ``v/<id>/constraints`` and take every signed zone
+  command (``nfz_add``, ``threat_add``, ``nfz_remove``, ``threat_remove``) we
+  do not hold yet. The peer only relays; each envelope's GCS signature is
+  checked here (``Verifier.authentic``), so a peer can withhold a zone but never
+  invent one. A relayed command applies to our mission only if the GCS signed
+  it no earlier than it signed that mission.
 
-The zone sets only ever grow within a revision (a grow-only set), so two
-vehicles that exchange their sets converge. Queries are rate-limited per peer.
+The set of zone commands only ever grows within a revision (a grow-only set),
+and the zones in force are a function of that set alone (``active_zones``: per
+zone, the latest command decides), so two vehicles that exchange their sets
+converge on the same zones whatever order the commands reached them in. Queries
+are rate-limited per peer.
 """
 
 from __future__ import annotations
@@ -30,16 +34,38 @@ import logging
 from typing import TYPE_CHECKING, Any
 
 from agentd import wire
+from agentd.daemon.perceptions import ZonesLifted
 from agentd.errors import MissionError, PeerProtocolError
+from agentd.model.template import parse_no_fly_zone, parse_threat, parse_zone_id
 
 if TYPE_CHECKING:
     from agentd.daemon.agent import Agent
 
 log = logging.getLogger("agentd.agent")
 
-CONSTRAINT_KINDS = ("nfz_add", "threat_add")
+ADD_KINDS = ("nfz_add", "threat_add")
+CONSTRAINT_KINDS = ("nfz_add", "threat_add", "nfz_remove", "threat_remove")
 QUERY_INTERVAL_S = 2.0  # wall seconds between two catch-up queries to the same peer
 QUERY_TIMEOUT_S = 1.0
+
+
+def active_zones(entries: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, Any]]:
+    """The zones in force: per (``nfz`` | ``threat``, id), the latest add or remove decides.
+
+    "Latest" is the GCS's (``issued_at``, ``revision``); an add beats a remove
+    signed at the same instant (the safe side). Any order of arrival gives the
+    same answer, so vehicles holding the same set fly the same zones.
+    """
+    latest: dict[tuple[str, str], tuple[tuple[float, int, bool], dict[str, Any]]] = {}
+    for e in entries:
+        kind, args = e.get("kind"), e.get("args") or {}
+        if kind not in CONSTRAINT_KINDS or not isinstance(args.get("id"), str):
+            continue
+        key = (kind.split("_")[0], args["id"])
+        order = (float(e.get("issued_at", 0.0)), int(e.get("revision", 0)), kind in ADD_KINDS)
+        if key not in latest or order > latest[key][0]:
+            latest[key] = (order, e)
+    return {key: e for key, (_, e) in latest.items() if e["kind"] in ADD_KINDS}
 
 
 def constraint_digest(digests: list[str]) -> str:
@@ -59,15 +85,60 @@ class Catchup:
         return constraint_digest(self._held_digests())
 
     def _take_constraint(self: "Agent", cmd: wire.Command, envelope: bytes, digest: str, source: str) -> bool:
-        """Apply a signed zone command once (MissionError when its shape is bad); False if already held."""
+        """Take a signed zone command once (MissionError when it does not apply); False if already held."""
         if digest in self._held_digests():
             return False
-        self._add_constraint(cmd.kind, cmd.args)
-        self._constraints.append({"kind": cmd.kind, "args": cmd.args, "envelope": envelope.hex(), "digest": digest})
+        self._check_zone_command(cmd)
+        self._constraints.append({"kind": cmd.kind, "args": cmd.args, "envelope": envelope.hex(), "digest": digest,
+                                  "issued_at": cmd.issued_at, "revision": cmd.revision})
         self.store.save_constraints(self.beliefs.revision, self._constraints)
         if source != "gcs":
             log.info("constraint.recovered from=%s kind=%s id=%s", source, cmd.kind, cmd.args.get("id"))
+        self._apply_zones()
         return True
+
+    def _resume_constraints(self: "Agent", entries: list[dict[str, Any]]) -> None:
+        """Re-take the zone commands kept in the state dir (unreadable ones are logged and skipped)."""
+        for e in entries:
+            try:
+                kind, args = e.get("kind"), e.get("args")
+                if kind not in CONSTRAINT_KINDS or not isinstance(args, dict):
+                    raise MissionError(f"unknown zone command {kind!r}", source="constraints.json")
+                self._check_zone_command(wire.Command(revision=int(e.get("revision", 0)), target_vehicle="all",
+                                                      kind=kind, args=args, issued_at=float(e.get("issued_at", 0.0))))
+                self._constraints.append(e)
+            except (MissionError, ValueError, TypeError) as err:
+                log.error("store.constraint_unreadable error=%s", err)
+        self._apply_zones()
+
+    def _check_zone_command(self: "Agent", cmd: wire.Command) -> None:
+        """MissionError unless ``cmd`` is a well-formed zone command that names no zone of the template."""
+        source = f"{cmd.kind} command"
+        if cmd.kind == "nfz_add":
+            zid = parse_no_fly_zone(cmd.args, source=source).id
+        elif cmd.kind == "threat_add":
+            zid = parse_threat(cmd.args, source=source).id
+        else:
+            zid = parse_zone_id(cmd.args, source=source)
+        if (cmd.kind.split("_")[0], zid) in self._template_zones:
+            raise MissionError(f"{zid!r} is a zone of the mission template: zones added or removed in flight need "
+                               "their own ids (a template zone changes with a new mission revision)",
+                               source=source, path="id")
+
+    def _apply_zones(self: "Agent") -> None:
+        """Bring the beliefs to the zones in force: lift the removed (or redefined) ones, add the new ones."""
+        wanted = active_zones(self._constraints)
+        lifted = [key for key, e in self._applied.items() if wanted.get(key) is not e]
+        if lifted:
+            self.queue.put_nowait(ZonesLifted(no_fly_zones=frozenset(z for k, z in lifted if k == "nfz"),
+                                              threats=frozenset(z for k, z in lifted if k == "threat")))
+            for key in lifted:
+                del self._applied[key]
+                log.info("constraint.lifted kind=%s id=%s", *key)
+        for key, e in wanted.items():
+            if key not in self._applied:
+                self._add_constraint(e["kind"], e["args"])
+                self._applied[key] = e
 
     def _on_constraints_query(self: "Agent", key: str, payload: bytes | None) -> bytes | None:
         if self.beliefs.mission is None:
@@ -162,4 +233,5 @@ class Catchup:
         return msg.issued_at if isinstance(msg, wire.MissionOffer) else None
 
     def constraint_ids(self: "Agent") -> list[Any]:
-        return [c.get("args", {}).get("id") for c in self._constraints]
+        """The ids of the zones added in flight that are in force, in the order they were added."""
+        return [e["args"]["id"] for e in active_zones(self._constraints).values()]

@@ -66,6 +66,14 @@ class NewThreat:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ZonesLifted:
+    """The operator removed zones added in flight (ids of no-fly zones and of threats)."""
+
+    no_fly_zones: frozenset[str] = frozenset()
+    threats: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True, kw_only=True)
 class PeerProposal:
     proposal: Proposal
 
@@ -92,4 +100,4 @@ class EpochTick:
 
 
 Perception = (TelemetryUpdate | ItemReached | MissionAccepted | OperatorCommand | NewNoFlyZone | NewThreat
-              | PeerProposal | PeerObservation | PeerState | PeerPresence | EpochTick)
+              | ZonesLifted | PeerProposal | PeerObservation | PeerState | PeerPresence | EpochTick)

@@ -167,6 +167,13 @@ def parse_threat(data: object, *, source: str, path: str = "") -> Threat:
     return _threat(Reader(source), data, path)
 
 
+def parse_zone_id(data: object, *, source: str, path: str = "") -> str:
+    """The ``{id}`` a GCS ``nfz remove`` / ``threat remove`` command carries."""
+    r = Reader(source)
+    d = r.mapping(data, path, required=("id",))
+    return r.string(d["id"], join(path, "id"))
+
+
 # -- the parts ----------------------------------------------------------------------
 
 
