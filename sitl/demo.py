@@ -27,11 +27,13 @@ NFZ = "300,430 380,430 380,470 300,470"
 
 def _line(vid: int, st: dict) -> str:  # type: ignore[type-arg]
     c = st.get("counters", {})
-    pos = st.get("position") or [float("nan"), float("nan")]
+    pos = st.get("position")
+    where = f"({pos[0]:6.0f},{pos[1]:6.0f})" if pos else f"{'(no fix)':^15}"
     fuel = st.get("fuel")
+    epoch = st.get("epoch", -1)
     return (f"  v{vid}  {st.get('mode', '?'):<14} {str(st.get('committed') or '-'):<10} "
-            f"({pos[0]:6.0f},{pos[1]:6.0f})  fuel {fuel if fuel is None else round(fuel, 1)!s:>5}  "
-            f"obs {c.get('observations_published', 0):>3}  epoch {st.get('epoch', -1):>4}  "
+            f"{where}  fuel {'-' if fuel is None else round(fuel, 1)!s:>5}  "
+            f"obs {c.get('observations_published', 0):>3}  epoch {'-' if epoch < 0 else epoch:>4}  "
             f"misses {c.get('deadline_misses', 0)}  rounds-timed-out {c.get('rounds_timed_out', 0)}  "
             f"zones {','.join(map(str, st.get('constraints') or [])) or '-'}")
 
