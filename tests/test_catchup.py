@@ -114,6 +114,15 @@ def test_what_a_peer_cannot_make_a_vehicle_take(vehicle, gcs_key, tmp_path, capl
     assert "constraints.stale peer=1 id=stale" in caplog.text
 
 
+def test_a_zone_before_any_mission_is_refused_not_fatal(vehicle, gcs_key):
+    vehicle.beliefs.mission = None
+    cmd = wire.Command(revision=1, target_vehicle="all", kind="nfz_add", args={"id": "z", "polygon": SQUARE},
+                       issued_at=0.0)
+    with pytest.raises(MissionError, match="no mission yet"):
+        vehicle._take_constraint(cmd, zone(gcs_key[0], "z"), "d" * 64, source="gcs")
+    assert vehicle._constraints == [] and vehicle.zones == []
+
+
 def test_sets_for_another_revision_or_sender_are_ignored(vehicle, gcs_key):
     a = zone(gcs_key[0], "a")
     assert vehicle._merge_constraints(1, relayed(a, revision=2)) == 0  # the peer flies another revision

@@ -76,7 +76,8 @@ class Agent(Inbound, Catchup):
         self.flight = FlightDirector(autopilot, clock, altitude_m=0.0, speed_mps=1.0, on_observed=self._observed)
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
-                                         "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0}
+                                         "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
+                                         "belief_revision_errors": 0}
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
@@ -189,6 +190,10 @@ class Agent(Inbound, Catchup):
                 events = revise(self.beliefs, p, self.clock.now())
             except (MissionError, ValueError) as e:
                 log.warning("belief_revision.failed perception=%s error=%s", type(p).__name__, e)
+                continue
+            except Exception:  # noqa: BLE001 - a bug in one rule must not stop the agent perceiving
+                log.exception("belief_revision.crashed perception=%s", type(p).__name__)
+                self.counters["belief_revision_errors"] += 1
                 continue
             if isinstance(p, MissionAccepted):
                 self._new_mission()

@@ -114,6 +114,9 @@ class Catchup:
     def _check_zone_command(self: "Agent", cmd: wire.Command) -> None:
         """MissionError unless ``cmd`` is a well-formed zone command that names no zone of the template."""
         source = f"{cmd.kind} command"
+        if self.beliefs.mission is None:
+            raise MissionError("no mission yet: zones belong to a mission revision (peers will relay it with the "
+                               "mission)", source=source)
         if cmd.kind == "nfz_add":
             zid = parse_no_fly_zone(cmd.args, source=source).id
         elif cmd.kind == "threat_add":

@@ -1,0 +1,57 @@
+"""A daemon started without a mission: operator commands that need one are refused, and it stays whole.
+
+Real `sitl` + `agentd` processes on 127.0.0.1 and the real `gcs` CLI. A zone
+added before the vehicle has any mission is refused with a reason (zones belong
+to a mission revision), the daemon keeps perceiving, and the mission uploaded
+next is taken and flown.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from agentd.security import generate_keypair
+from sitl.fleet import Fleet, query_status
+
+pytestmark = pytest.mark.fleet
+
+MISSION = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
+
+
+def test_a_zone_before_any_mission_is_refused_and_the_next_upload_flies(tmp_path: Path) -> None:
+    generate_keypair(tmp_path / "keys", "gcs")
+    fleet = Fleet(mission=MISSION, workdir=tmp_path, vehicles=[1], speedup=5.0, trusted_keys=tmp_path / "keys" / "gcs.pub")
+    fleet.start_sitl(1)
+    fleet.start_agent(1, with_mission=False)
+    try:
+        def gcs(*args: str) -> subprocess.CompletedProcess[str]:
+            return subprocess.run([sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, "--connect",
+                                   fleet.endpoint(1), "--timeout", "8", *args, "--key", str(tmp_path / "keys" / "gcs.key")],
+                                  capture_output=True, text=True, timeout=60)
+
+        r = gcs("nfz", "add", "--id", "early", "--polygon", "300,430 380,430 380,470 300,470")
+        assert r.returncode == 0, r.stdout + r.stderr
+        deadline = time.monotonic() + 10
+        while "no mission yet" not in fleet.log("agentd-1") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "command.rejected kind=nfz_add" in fleet.log("agentd-1") and "no mission yet" in fleet.log("agentd-1")
+        r = gcs("upload", str(MISSION))
+        assert r.returncode == 0 and "vehicle 1: runs revision" in r.stdout, r.stdout + r.stderr
+        deadline = time.monotonic() + 30
+        st: dict = {}
+        while time.monotonic() < deadline:
+            st = asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})
+            if st.get("committed"):
+                break
+            time.sleep(0.5)
+        assert st.get("mission") == "example" and st.get("committed"), st
+        assert st["constraints"] == [] and st["counters"]["belief_revision_errors"] == 0
+        assert fleet.agents[1].poll() is None
+    finally:
+        fleet.stop()
