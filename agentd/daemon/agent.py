@@ -18,7 +18,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import random
-from typing import Any
+from typing import Any, Awaitable, Callable
 
 from agentd import wire
 from agentd.autopilot import Autopilot
@@ -47,6 +47,7 @@ from agentd.transport.keys import Keys
 
 log = logging.getLogger("agentd.agent")
 
+LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
@@ -77,7 +78,7 @@ class Agent(Inbound, Catchup):
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
-                                         "belief_revision_errors": 0}
+                                         "belief_revision_errors": 0, "loop_restarts": 0}
         self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
@@ -145,8 +146,8 @@ class Agent(Inbound, Catchup):
         self.autopilot.on_reached(lambda seq: self.queue.put_nowait(ItemReached(seq=seq)))
         if self.beliefs.mission is None:
             await self._recover_mission_from_peers()
-        loops = (self._reactive_loop(), self._epoch_loop(), self._state_loop(), self._persist_loop())
-        self._tasks = [asyncio.create_task(c) for c in loops]
+        loops = (self._reactive_loop, self._epoch_loop, self._state_loop, self._persist_loop)
+        self._tasks = [asyncio.create_task(self._supervised(f)) for f in loops]
         log.info("agent.started vehicle=%d fleet=%s mission=%s revision=%d", self.vid, self.config.fleet,
                  self.beliefs.mission.name if self.beliefs.mission else None, self.beliefs.revision)
 
@@ -179,6 +180,20 @@ class Agent(Inbound, Catchup):
         self.store.save_replay_guard(self.verifier.export_guard())
 
     # ---------------------------------------------------------------- loops
+
+    async def _supervised(self, loop_fn: Callable[[], Awaitable[None]]) -> None:
+        """Run one of the agent's loops forever: a crash is logged, counted and the loop restarted."""
+        name = loop_fn.__name__.strip("_")
+        while True:
+            try:
+                await loop_fn()
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # noqa: BLE001 - the vehicle keeps flying on a bug in one loop
+                self.counters["loop_restarts"] += 1
+                log.exception("agent.loop_crashed loop=%s (restarting)", name)
+                await asyncio.sleep(LOOP_RESTART_S)
 
     async def _reactive_loop(self) -> None:
         """The Reactive intention's perception pump: belief revision, then reactions."""
