@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agentd import wire
 from agentd.daemon.catchup import Catchup, active_zones, constraint_digest
@@ -219,3 +221,22 @@ def test_kept_commands_are_resumed_and_unreadable_ones_skipped(vehicle, gcs_key,
         restarted._resume_constraints(saved + [{"kind": "selfdestruct", "args": {}}, {"kind": "nfz_add", "args": {"id": 3}}])
     assert restarted.zones == ["b"] and restarted.constraints_digest() == vehicle.constraints_digest()
     assert caplog.text.count("store.constraint_unreadable") == 2
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["nfz_add", "nfz_remove", "threat_add", "threat_remove"]),
+                          st.sampled_from(["a", "b"]), st.integers(0, 5)), max_size=12), st.randoms())
+def test_the_zones_in_force_do_not_depend_on_arrival_order(commands, rng):
+    entries = [{"kind": k, "args": {"id": zid, "polygon": SQUARE}, "issued_at": float(at), "revision": i}
+               for i, (k, zid, at) in enumerate(commands)]
+    shuffled = list(entries)
+    rng.shuffle(shuffled)
+    mine, theirs = active_zones(entries), active_zones(shuffled)
+    assert {k: e["revision"] for k, e in mine.items()} == {k: e["revision"] for k, e in theirs.items()}
+    expected = {}
+    for family, zid in {(x["kind"].split("_")[0], x["args"]["id"]) for x in entries}:
+        latest = max((x for x in entries if x["kind"].startswith(family) and x["args"]["id"] == zid),
+                     key=lambda x: (x["issued_at"], x["revision"], x["kind"].endswith("add")))
+        if latest["kind"].endswith("_add"):
+            expected[(family, zid)] = latest
+    assert mine.keys() == expected.keys() and all(mine[k] is expected[k] for k in mine)
