@@ -279,6 +279,19 @@ class _Transfer:
         self._fail(event, f"{why} after {self.retries} retries of {self.timeout:g} s")
         return [SendAck(result=MissionResult.MAV_MISSION_OPERATION_CANCELLED, mission_type=self.mission_type)]
 
+    def _stalled(self) -> str:
+        """What the vehicle failed to send before the deadline (for the give-up message)."""
+        raise NotImplementedError
+
+    def poll(self, now: float) -> list[Action]:
+        """Let time pass: resend the last message, or give up once the retries are spent."""
+        if self.finished or self.deadline is None or now < self.deadline:
+            return []
+        self.stats.timeouts += 1
+        if not self._budget_left():
+            return self._give_up(self.TABLE_EVENTS.GIVE_UP, self._stalled())
+        return self._retry(self.TABLE_EVENTS.TIMEOUT, now)
+
     def cancel(self, now: float) -> list[Action]:
         """Abandon the transfer (closing, or our caller was cancelled); tells the vehicle."""
         if self.finished or self.state.name == "IDLE":
@@ -341,18 +354,10 @@ class MissionUpload(_Transfer):
             self._move(UploadEvent.ACK_ACCEPTED)
         return []
 
-    def poll(self, now: float) -> list[Action]:
-        """Let time pass: resend or give up if the deadline has passed."""
-        if self.finished or self.deadline is None or now < self.deadline:
-            return []
-        self.stats.timeouts += 1
-        if not self._budget_left():
-            if self.state is UploadState.AWAIT_REQUEST:
-                why = "no MISSION_REQUEST for MISSION_COUNT"
-            else:
-                why = f"no MISSION_REQUEST or MISSION_ACK after item {self._last.item.seq}"  # type: ignore[union-attr]
-            return self._give_up(UploadEvent.GIVE_UP, why)
-        return self._retry(UploadEvent.TIMEOUT, now)
+    def _stalled(self) -> str:
+        if self.state is UploadState.AWAIT_REQUEST:
+            return "no MISSION_REQUEST for MISSION_COUNT"
+        return f"no MISSION_REQUEST or MISSION_ACK after item {self._last.item.seq}"  # type: ignore[union-attr]
 
 
 class MissionDownload(_Transfer):
@@ -416,15 +421,7 @@ class MissionDownload(_Transfer):
         self._fail(DownloadEvent.ACK, f"vehicle aborted the download: {self.result}")
         return []
 
-    def poll(self, now: float) -> list[Action]:
-        """Let time pass: resend the last request or give up if the deadline has passed."""
-        if self.finished or self.deadline is None or now < self.deadline:
-            return []
-        self.stats.timeouts += 1
-        if not self._budget_left():
-            if self.state is DownloadState.AWAIT_COUNT:
-                why = "no MISSION_COUNT for MISSION_REQUEST_LIST"
-            else:
-                why = f"no MISSION_ITEM_INT {len(self.items)}"
-            return self._give_up(DownloadEvent.GIVE_UP, why)
-        return self._retry(DownloadEvent.TIMEOUT, now)
+    def _stalled(self) -> str:
+        if self.state is DownloadState.AWAIT_COUNT:
+            return "no MISSION_COUNT for MISSION_REQUEST_LIST"
+        return f"no MISSION_ITEM_INT {len(self.items)}"
