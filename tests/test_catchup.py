@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from agentd import wire
 from agentd.daemon.catchup import Catchup, active_zones, constraint_digest
+from agentd.daemon.inbound import Inbound
 from agentd.daemon.perceptions import ZonesLifted
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_no_fly_zone, parse_threat
@@ -34,7 +35,7 @@ class _Beliefs:
     mission: object | None = "a mission"
 
 
-class Vehicle(Catchup):
+class Vehicle(Inbound, Catchup):
     """The few agent attributes the catch-up rules read, around a real verifier and state store."""
 
     def __init__(self, verifier: Verifier, store: StateStore, *, vid: int = 2, issued_at: float | None = 1000.0) -> None:
@@ -204,11 +205,9 @@ def test_template_zones_are_neither_shadowed_nor_lifted_in_flight(vehicle, gcs_k
     assert vehicle._merge_constraints(1, relayed(zone(key, "block-a"))) == 0
     assert vehicle.counters["rejected_gcs"] == 2 and vehicle._constraints == []
     with pytest.raises(MissionError, match="zone of the mission template"):
-        vehicle._check_zone_command(wire.Command(revision=1, target_vehicle="all", kind="nfz_remove",
-                                                 args={"id": "block-a"}, issued_at=0.0))
+        vehicle._check_zone_command("nfz_remove", {"id": "block-a"})
     with pytest.raises(MissionError, match="id"):
-        vehicle._check_zone_command(wire.Command(revision=1, target_vehicle="all", kind="threat_remove",
-                                                 args={"name": "x"}, issued_at=0.0))
+        vehicle._check_zone_command("threat_remove", {"name": "x"})
 
 
 def test_kept_commands_are_resumed_and_unreadable_ones_skipped(vehicle, gcs_key, caplog):

@@ -88,7 +88,7 @@ class Catchup:
         """Take a signed zone command once (MissionError when it does not apply); False if already held."""
         if digest in self._held_digests():
             return False
-        self._check_zone_command(cmd)
+        self._check_zone_command(cmd.kind, cmd.args)
         self._constraints.append({"kind": cmd.kind, "args": cmd.args, "envelope": envelope.hex(), "digest": digest,
                                   "issued_at": cmd.issued_at, "revision": cmd.revision})
         self.store.save_constraints(self.beliefs.revision, self._constraints)
@@ -104,26 +104,27 @@ class Catchup:
                 kind, args = e.get("kind"), e.get("args")
                 if kind not in CONSTRAINT_KINDS or not isinstance(args, dict):
                     raise MissionError(f"unknown zone command {kind!r}", source="constraints.json")
-                self._check_zone_command(wire.Command(revision=int(e.get("revision", 0)), target_vehicle="all",
-                                                      kind=kind, args=args, issued_at=float(e.get("issued_at", 0.0))))
+                if type(e.get("revision", 0)) is not int or type(e.get("issued_at", 0.0)) not in (int, float):
+                    raise MissionError("revision and issued_at must be numbers", source="constraints.json")
+                self._check_zone_command(kind, args)
                 self._constraints.append(e)
-            except (MissionError, ValueError, TypeError) as err:
+            except MissionError as err:
                 log.error("store.constraint_unreadable error=%s", err)
         self._apply_zones()
 
-    def _check_zone_command(self: "Agent", cmd: wire.Command) -> None:
-        """MissionError unless ``cmd`` is a well-formed zone command that names no zone of the template."""
-        source = f"{cmd.kind} command"
+    def _check_zone_command(self: "Agent", kind: str, args: dict[str, Any]) -> None:
+        """MissionError unless ``kind``/``args`` make a well-formed zone command naming no template zone."""
+        source = f"{kind} command"
         if self.beliefs.mission is None:
             raise MissionError("no mission yet: zones belong to a mission revision (peers will relay it with the "
                                "mission)", source=source)
-        if cmd.kind == "nfz_add":
-            zid = parse_no_fly_zone(cmd.args, source=source).id
-        elif cmd.kind == "threat_add":
-            zid = parse_threat(cmd.args, source=source).id
+        if kind == "nfz_add":
+            zid = parse_no_fly_zone(args, source=source).id
+        elif kind == "threat_add":
+            zid = parse_threat(args, source=source).id
         else:
-            zid = parse_zone_id(cmd.args, source=source)
-        if (cmd.kind.split("_")[0], zid) in self._template_zones:
+            zid = parse_zone_id(args, source=source)
+        if (kind.split("_")[0], zid) in self._template_zones:
             raise MissionError(f"{zid!r} is a zone of the mission template: zones added or removed in flight need "
                                "their own ids (a template zone changes with a new mission revision)",
                                source=source, path="id")
@@ -170,34 +171,26 @@ class Catchup:
         self.counters["catchup_queries"] += 1
         return True
 
-    async def _recover_mission_from_peers(self: "Agent") -> None:
+    async def _ask_peers(self: "Agent", selector: str, what: str) -> list[bytes]:
+        """The payloads of the replies to one query (none if it failed: that only means nobody answered)."""
         try:
-            replies = await self.transport.query(self.keys.mission(), timeout=QUERY_TIMEOUT_S)
-        except Exception as e:  # noqa: BLE001 - a failed query only means no peer answered
-            log.info("mission.recovery_failed error=%s", e)
-            return
-        for _, payload in replies:
+            return [payload for _, payload in await self.transport.query(selector, timeout=QUERY_TIMEOUT_S)]
+        except Exception as e:  # noqa: BLE001
+            log.info("%s.recovery_failed selector=%s error=%s", what, selector, e)
+            return []
+
+    async def _recover_mission_from_peers(self: "Agent") -> None:
+        for payload in await self._ask_peers(self.keys.mission(), "mission"):
             self._on_mission(self.keys.mission(), payload)
 
     async def _recover_constraints_from(self: "Agent", vehicle: int) -> None:
-        try:
-            replies = await self.transport.query(self.keys.constraints(vehicle), timeout=QUERY_TIMEOUT_S)
-        except Exception as e:  # noqa: BLE001 - a failed query only means the peer did not answer
-            log.info("constraints.recovery_failed peer=%d error=%s", vehicle, e)
-            return
-        for _, payload in replies:
+        for payload in await self._ask_peers(self.keys.constraints(vehicle), "constraints"):
             self._merge_constraints(vehicle, payload)
 
     def _merge_constraints(self: "Agent", vehicle: int, payload: bytes) -> int:
         """Take the zones of a peer's ConstraintSet that apply to our mission; how many were new."""
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.ConstraintSet) or msg.vehicle != vehicle:
-                raise PeerProtocolError(f"not a constraint set of vehicle {vehicle}")
-        except PeerProtocolError as e:
-            self._drop("constraints", e)
-            return 0
-        if self.beliefs.mission is None or msg.revision != self.beliefs.revision:
+        msg = self._decoded(payload, wire.ConstraintSet, "constraints", vehicle)
+        if msg is None or self.beliefs.mission is None or msg.revision != self.beliefs.revision:
             return 0
         taken = 0
         for envelope in msg.commands:

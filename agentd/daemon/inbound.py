@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from agentd import wire
 from agentd.autopilot import Telemetry
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     from agentd.daemon.agent import Agent
 
 log = logging.getLogger("agentd.agent")
+M = TypeVar("M")
 
 
 class Inbound:
@@ -40,13 +41,8 @@ class Inbound:
 
     def _on_proposal(self: "Agent", key: str, payload: bytes) -> None:
         info = self.keys.parse(key)
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.Proposal) or info is None or msg.vehicle != info.vehicle:
-                raise PeerProtocolError(f"not a proposal of the vehicle its key names ({key})")
-        except PeerProtocolError as e:
-            return self._drop("proposal", e)
-        if msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
+        msg = self._decoded(payload, wire.Proposal, "proposal", info.vehicle if info is not None else -1)
+        if msg is None or msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
             return
         if msg.revision != self.beliefs.revision:
             self.counters["revision_mismatch"] += 1
@@ -57,13 +53,22 @@ class Inbound:
         self.inbox.put(core)
         self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
 
-    def _on_obs(self: "Agent", key: str, payload: bytes) -> None:
+    def _decoded(self: "Agent", payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None:
+        """``payload`` as a ``cls`` message (of ``vehicle``, when given); None once dropped and counted."""
         try:
             msg = wire.decode(payload)
-            if not isinstance(msg, wire.Observation):
-                raise PeerProtocolError("not an observation")
+            if not isinstance(msg, cls) or (vehicle is not None and getattr(msg, "vehicle", None) != vehicle):
+                whose = "" if vehicle is None else f" of vehicle {vehicle}"
+                raise PeerProtocolError(f"not a {cls.TYPE} message{whose}")  # type: ignore[attr-defined]
         except PeerProtocolError as e:
-            return self._drop("observation", e)
+            self._drop(what, e)
+            return None
+        return msg
+
+    def _on_obs(self: "Agent", key: str, payload: bytes) -> None:
+        msg = self._decoded(payload, wire.Observation, "observation")
+        if msg is None:
+            return
         if msg.vehicle != self.vid and (msg.vehicle, msg.seq) not in self._seen_obs:
             # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
             self._seen_obs.add((msg.vehicle, msg.seq))
@@ -71,13 +76,8 @@ class Inbound:
             self.queue.put_nowait(PeerObservation(observation=msg))
 
     def _on_state(self: "Agent", key: str, payload: bytes) -> None:
-        try:
-            msg = wire.decode(payload)
-            if not isinstance(msg, wire.VehicleState):
-                raise PeerProtocolError("not a vehicle state")
-        except PeerProtocolError as e:
-            return self._drop("state", e)
-        if msg.vehicle != self.vid:
+        msg = self._decoded(payload, wire.VehicleState, "state")
+        if msg is not None and msg.vehicle != self.vid:
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
 
