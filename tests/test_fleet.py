@@ -194,10 +194,17 @@ async def _publish_garbage(fleet: Fleet) -> None:
 
 
 def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None:
-    before = {v: s["counters"] for v, s in status(fleet).items()}
+    every = set(fleet.vehicles)
+
+    def everyone() -> dict[int, dict]:
+        """One status query is one fresh Zenoh session, which may miss a peer it has not met yet: ask again."""
+        return _wait_for(lambda: (st := status(fleet)).keys() == every and st, 10) or status(fleet)
+
+    before = {v: s["counters"] for v, s in everyone().items()}
     asyncio.run(_publish_garbage(fleet))
-    after = status(fleet)
-    assert set(after) == set(fleet.vehicles), "a daemon died of garbage"
+    assert all(fleet.agents[v].poll() is None for v in every), "a daemon died of garbage"
+    after = everyone()
+    assert set(after) == every, "a daemon stopped answering after the garbage"
     for vid, st in after.items():
         c, b = st["counters"], before[vid]
         assert c["dropped_messages"] >= b["dropped_messages"] + 8, (vid, c)
