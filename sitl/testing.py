@@ -5,6 +5,7 @@ again, so sans-IO tests see exactly what a socket would deliver.
 ``MavClient`` is a minimal ground station on a UDP socket (pymavlink as a
 codec, our own mission-protocol client side). ``SitlProcess`` starts
 ``python -m sitl.cli`` on 127.0.0.1 with its own ports and always stops it.
+``wait_until`` polls a condition of a running fleet.
 """
 
 from __future__ import annotations
@@ -16,11 +17,23 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.fleet import free_udp_ports
+
+T = TypeVar("T")
+
+
+def wait_until(predicate: Callable[[], T], timeout: float, every: float = 0.5) -> T:
+    """Ask ``predicate`` every ``every`` s until it returns something true or ``timeout`` s pass; its last answer."""
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(every)
+        value = predicate()
+    return value
 
 Address = tuple[str, int]
 

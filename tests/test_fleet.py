@@ -28,7 +28,7 @@ from agentd.security import generate_keypair
 from sitl.geo import enu_to_geo, geo_to_enu
 from agentd.model.template import load_mission
 from sitl.fleet import Fleet, query_status
-from sitl.testing import MavClient
+from sitl.testing import MavClient, wait_until
 
 pytestmark = pytest.mark.fleet
 
@@ -198,7 +198,7 @@ def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None
 
     def everyone() -> dict[int, dict]:
         """One status query is one fresh Zenoh session, which may miss a peer it has not met yet: ask again."""
-        return _wait_for(lambda: (st := status(fleet)).keys() == every and st, 10) or status(fleet)
+        return wait_until(lambda: (st := status(fleet)).keys() == every and st, 10) or status(fleet)
 
     before = {v: s["counters"] for v, s in everyone().items()}
     asyncio.run(_publish_garbage(fleet))
@@ -235,26 +235,17 @@ def test_killed_daemon_resumes_from_its_state_dir(fleet: Fleet) -> None:
     assert fleet.log(f"agentd-{vid}").count("constraint.added kind=nfz id=crane") == 2
 
 
-def _wait_for(predicate, timeout: float, every: float = 0.5):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    value = predicate()
-    while not value and time.monotonic() < deadline:
-        time.sleep(every)
-        value = predicate()
-    return value
-
-
 def test_a_replacement_vehicle_gets_the_zones_added_before_it_joined(fleet: Fleet) -> None:
     vid = 3
     fleet.stop_agent(vid, kill=True)
     shutil.rmtree(fleet.state_dir(vid))  # a new airframe: the mission file preloaded, nothing else
     start = len(fleet.log(f"agentd-{vid}"))
     fleet.start_agent(vid)
-    st = _wait_for(lambda: status(fleet).get(vid, {}).get("constraints") == ["crane"] and status(fleet)[vid], 30)
+    st = wait_until(lambda: status(fleet).get(vid, {}).get("constraints") == ["crane"] and status(fleet)[vid], 30)
     assert st, f"the replacement never learnt the in-flight zone: {status(fleet).get(vid)}"
     assert re.search(r"constraint\.recovered from=vehicle-\d kind=nfz_add id=crane", fleet.log(f"agentd-{vid}")[start:])
     # the whole fleet agrees on the zone set again: the same digest everywhere, so no more catch-up queries
-    assert _wait_for(lambda: len({tuple(s["constraints"]) for s in status(fleet).values()}) == 1, 10)
+    assert wait_until(lambda: len({tuple(s["constraints"]) for s in status(fleet).values()}) == 1, 10)
     time.sleep(3.0)  # one query interval for any in flight
     before = {v: s["counters"]["catchup_queries"] for v, s in status(fleet).items()}
     time.sleep(3.0)
@@ -278,7 +269,7 @@ def test_a_vehicle_cut_off_during_an_upload_and_a_new_zone_catches_up(fleet: Fle
         time.sleep(1.0)
     finally:
         os.killpg(proc.pid, signal.SIGCONT)
-    st = _wait_for(lambda: status(fleet).get(vid, {}).get("constraints") == ["fence"] and status(fleet)[vid], 30)
+    st = wait_until(lambda: status(fleet).get(vid, {}).get("constraints") == ["fence"] and status(fleet)[vid], 30)
     assert st, f"vehicle {vid} never caught up: {status(fleet).get(vid)}"
     assert st["revision"] == revision
     log_ = fleet.log(f"agentd-{vid}")
@@ -291,14 +282,14 @@ def test_a_lifted_zone_is_lifted_everywhere(fleet: Fleet) -> None:
     keys = fleet.workdir / "keys"
     r = gcs(fleet, "nfz", "remove", "--id", "fence", "--key", str(keys / "gcs.key"))
     assert r.returncode == 0, r.stderr
-    assert _wait_for(lambda: all(s["constraints"] == [] for s in status(fleet).values()), 20), \
+    assert wait_until(lambda: all(s["constraints"] == [] for s in status(fleet).values()), 20), \
         {v: s["constraints"] for v, s in status(fleet).items()}
     assert all("constraint.lifted kind=nfz id=fence" in fleet.log(f"agentd-{v}") for v in fleet.vehicles)
     # a template zone cannot be lifted by command: every vehicle refuses it and keeps flying around it
     before = {v: s["counters"]["rejected_gcs"] for v, s in status(fleet).items()}
     r = gcs(fleet, "nfz", "remove", "--id", "block-a", "--key", str(keys / "gcs.key"))
     assert r.returncode == 0, r.stderr
-    assert _wait_for(lambda: all(s["counters"]["rejected_gcs"] > before[v] for v, s in status(fleet).items()), 20)
+    assert wait_until(lambda: all(s["counters"]["rejected_gcs"] > before[v] for v, s in status(fleet).items()), 20)
     assert "zone of the mission template" in fleet.log("agentd-1")
 
 

@@ -19,6 +19,7 @@ import yaml
 
 from agentd.security import generate_keypair
 from sitl.fleet import Fleet, query_status
+from sitl.testing import wait_until
 
 pytestmark = pytest.mark.fleet
 
@@ -27,17 +28,6 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "exam
 
 def status(fleet: Fleet) -> dict[int, dict]:
     return asyncio.run(query_status(fleet, timeout=1.0))
-
-
-def wait(predicate, timeout: float, every: float = 0.5):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    value = None
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(every)
-    return value
 
 
 def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
@@ -60,9 +50,9 @@ def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
         fleet.start_agent(1)
         fleet.mission = mission
 
-        low = wait(lambda: (status(fleet).get(1) or {}).get("low_fuel"), 90)
+        low = wait_until(lambda: (status(fleet).get(1) or {}).get("low_fuel"), 90)
         assert low, fleet.log("agentd-1")[-3000:]
-        st1 = wait(lambda: (lambda s: s if s and s["mode"] in ("AUTO.RTL", "AUTO.LAND") else None)(status(fleet).get(1)), 20)
+        st1 = wait_until(lambda: (lambda s: s if s and s["mode"] in ("AUTO.RTL", "AUTO.LAND") else None)(status(fleet).get(1)), 20)
         assert st1, status(fleet).get(1)
         assert st1["committed"] is None, "a vehicle going home keeps no target"
         assert "vehicle.returning_home reason=low fuel" in fleet.log("agentd-1")
@@ -71,12 +61,12 @@ def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
         r = subprocess.run([sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, *connect, "rtl", "--vehicle", "2",
                             "--key", str(tmp_path / "keys" / "gcs.key")], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
-        st2 = wait(lambda: (lambda s: s if s and s["recalled"] and s["mode"] == "AUTO.RTL" else None)(status(fleet).get(2)), 20)
+        st2 = wait_until(lambda: (lambda s: s if s and s["recalled"] and s["mode"] == "AUTO.RTL" else None)(status(fleet).get(2)), 20)
         assert st2 and st2["committed"] is None
 
         before = status(fleet)[4]["counters"]["observations_published"]
         fleet.stop_agent(3, kill=True)
-        gone = wait(lambda: (lambda s: s if s and 3 not in s["peers_alive"] else None)(status(fleet).get(4)), 10)
+        gone = wait_until(lambda: (lambda s: s if s and 3 not in s["peers_alive"] else None)(status(fleet).get(4)), 10)
         assert gone, "vehicle 4 still believes vehicle 3 alive"
         # vehicle 4 now flies alone: it keeps observing and takes the targets the others released
         seen_4: set[str] = set()
