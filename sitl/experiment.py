@@ -99,19 +99,14 @@ def scenario_problem(name: str, seed: int, rank: str | None = None) -> tuple[Mis
 
     ``rank`` replaces the mission's ``planner.rank`` when given.
     """
-    if name in SCENARIOS:
-        mission = SCENARIOS[name](seed)
-    else:
-        from agentd.model.template import load_mission
+    from agentd.model.geometry import Geometry
+    from agentd.model.template import load_mission
 
-        mission = load_mission(name)
+    named = name in SCENARIOS
+    mission = SCENARIOS[name](seed) if named else load_mission(name)
     if rank is not None:
         mission = replace(mission, planner=PlannerConfig(rank=Rank(rank)))
-    if name in SCENARIOS:
-        return mission, Problem(mission, FreeSpace())
-    from agentd.model.geometry import Geometry
-
-    return mission, Problem(mission, Geometry.from_mission(mission))
+    return mission, Problem(mission, FreeSpace() if named else Geometry.from_mission(mission))
 
 
 def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> RunOutcome:
