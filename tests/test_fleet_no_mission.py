@@ -11,13 +11,13 @@ from __future__ import annotations
 import asyncio
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from agentd.security import generate_keypair
 from sitl.fleet import Fleet, query_status
+from sitl.testing import wait_until
 
 pytestmark = pytest.mark.fleet
 
@@ -37,19 +37,12 @@ def test_a_zone_before_any_mission_is_refused_and_the_next_upload_flies(tmp_path
 
         r = gcs("nfz", "add", "--id", "early", "--polygon", "300,430 380,430 380,470 300,470")
         assert r.returncode == 0, r.stdout + r.stderr
-        deadline = time.monotonic() + 10
-        while "no mission yet" not in fleet.log("agentd-1") and time.monotonic() < deadline:
-            time.sleep(0.2)
+        wait_until(lambda: "no mission yet" in fleet.log("agentd-1"), 10, every=0.2)
         assert "command.rejected kind=nfz_add" in fleet.log("agentd-1") and "no mission yet" in fleet.log("agentd-1")
         r = gcs("upload", str(MISSION))
         assert r.returncode == 0 and "vehicle 1: runs revision" in r.stdout, r.stdout + r.stderr
-        deadline = time.monotonic() + 30
-        st: dict = {}
-        while time.monotonic() < deadline:
-            st = asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})
-            if st.get("committed"):
-                break
-            time.sleep(0.5)
+        st = wait_until(lambda: (s := asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})).get("committed") and s, 30)
+        st = st or asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})
         assert st.get("mission") == "example" and st.get("committed"), st
         assert st["constraints"] == [] and st["counters"]["belief_revision_errors"] == 0
         assert fleet.agents[1].poll() is None
