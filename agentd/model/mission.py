@@ -126,6 +126,18 @@ class DsaConfig:
     round_timeout_s: float = 0.2
 
 
+class NegotiationKind(enum.Enum):
+    """Which negotiator the fleet runs (docs/MODEL.md, "Negotiators")."""
+
+    PATROL = "patrol"  # the default: a shared patrol plan, one proposal exchange per epoch
+    DSA = "dsa"  # the paper's DSA (Figure 5-1): N_neg rounds and a commit round per epoch
+
+
+@dataclass(frozen=True, kw_only=True)
+class NegotiationConfig:
+    kind: NegotiationKind = NegotiationKind.PATROL
+
+
 @dataclass(frozen=True, kw_only=True)
 class FuelConfig:
     """Fuel as the planner sees it; ``burn_per_m == 0`` disables fuel constraints."""
@@ -195,6 +207,7 @@ class Mission:
     goal: GoalConfig
     nfz_margin_m: float = 0.0  # metres every path keeps from every no-fly zone
     planner: PlannerConfig = PlannerConfig()
+    negotiation: NegotiationConfig = NegotiationConfig()
 
     def target(self, target_id: str) -> Target:
         for t in self.targets:

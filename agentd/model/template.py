@@ -25,6 +25,8 @@ from agentd.model.geometry import EPSILON, Geometry
 from agentd.model.mission import (
     CostModel,
     DsaConfig,
+    NegotiationConfig,
+    NegotiationKind,
     FuelConfig,
     GeoOrigin,
     Goal,
@@ -44,7 +46,7 @@ from agentd.model.mission import (
 REQUIRED = ("name", "origin", "roi", "targets", "vehicles", "v0")
 OPTIONAL = (
     "revision", "altitude_m", "roi_holes", "no_fly_zones", "threats", "nfz_margin_m",
-    "t_obs", "step_s", "t_w", "epoch_s", "beta", "dsa", "planner", "fuel", "goal",
+    "t_obs", "step_s", "t_w", "epoch_s", "beta", "dsa", "planner", "negotiation", "fuel", "goal",
 )  # fmt: skip
 DEFAULT_T_W_STEPS = 60
 T = TypeVar("T")
@@ -104,6 +106,7 @@ def parse_mission(data: object, *, source: str) -> Mission:
         beta=r.number(d.get("beta", 0.8), "beta", low=0, low_open=True, high=1),
         dsa=_dsa(r, d.get("dsa", {})),
         planner=_planner(r, d.get("planner", {})),
+        negotiation=_negotiation(r, d.get("negotiation", {})),
         fuel=_fuel(r, d.get("fuel", {})),
         goal=_goal(r, d.get("goal", {})),
         nfz_margin_m=r.number(d.get("nfz_margin_m", 0.0), "nfz_margin_m", low=0),
@@ -146,6 +149,7 @@ def mission_to_dict(m: Mission) -> dict[str, Any]:
         "beta": m.beta,
         "dsa": {"p": m.dsa.p, "n_neg": m.dsa.n_neg, "round_timeout_s": m.dsa.round_timeout_s},
         "planner": {"rank": m.planner.rank.value},
+        "negotiation": {"kind": m.negotiation.kind.value},
         "fuel": {"capacity": m.fuel.capacity, "burn_per_m": m.fuel.burn_per_m, "f_min": m.fuel.f_min},
         "goal": goal,
     }
@@ -268,6 +272,12 @@ def _dsa(r: Reader, value: object) -> DsaConfig:
         n_neg=r.integer(d.get("n_neg", 3), "dsa.n_neg", low=1),
         round_timeout_s=r.number(d.get("round_timeout_s", 0.2), "dsa.round_timeout_s", low=0, low_open=True),
     )
+
+
+def _negotiation(r: Reader, value: object) -> NegotiationConfig:
+    d = r.mapping(value, "negotiation", optional=("kind",))
+    kinds = [k.value for k in NegotiationKind]
+    return NegotiationConfig(kind=NegotiationKind(r.choice(d.get("kind", "patrol"), "negotiation.kind", kinds)))
 
 
 def _planner(r: Reader, value: object) -> PlannerConfig:

@@ -25,50 +25,15 @@ from __future__ import annotations
 
 import enum
 import random
-from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 from agentd.errors import PlanningError
+from agentd.model.mission import Point
 from agentd.model.problem import Problem
+from agentd.negotiation.base import Action, Done, Outcome, Plan, Proposal, Send
 from agentd.negotiation.conflicts import check_strategic_collisions, commitment_filter, resolve
 from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.planning.micro import PlanRequest
-
-
-@dataclass(frozen=True, kw_only=True)
-class Proposal:
-    """What goes on the wire each round: who, which epoch and round, and the itinerary."""
-
-    vehicle: int
-    epoch: int
-    round: int  # 1..n_neg for negotiation rounds, n_neg + 1 for the commit round
-    itinerary: Itinerary
-
-
-@dataclass(frozen=True)
-class Send:
-    proposal: Proposal
-
-
-@dataclass(frozen=True)
-class Plan:
-    request: PlanRequest
-
-
-@dataclass(frozen=True, kw_only=True)
-class Outcome:
-    itinerary: Itinerary
-    complete: bool  # every live peer's final proposal was heard
-    replans: int
-    collisions: int
-
-
-@dataclass(frozen=True)
-class Done:
-    outcome: Outcome
-
-
-Action = Send | Plan | Done
 
 
 class State(enum.Enum):
@@ -99,8 +64,10 @@ TRANSITIONS: dict[tuple[State, Event], tuple[State, ...]] = {
 }
 
 
-class Negotiator:
+class DsaNegotiator:
     """One vehicle's side of the DSA negotiation (pure: a seeded RNG, no I/O, no clock)."""
+
+    kind = "dsa"
 
     def __init__(self, problem: Problem, vehicle: int, *, rng: random.Random,
                  p: float | None = None, n_neg: int | None = None, max_expansions: int = 48) -> None:
@@ -114,6 +81,7 @@ class Negotiator:
         if self.n_neg < 1:
             raise PlanningError(f"DSA n_neg must be >= 1, got {self.n_neg}")
         self.max_expansions = max_expansions
+        self.exchanges = self.n_neg + 1
         self.state = State.IDLE
         self.known: dict[int, Itinerary] = {}  # last proposal heard from each peer
         self._stamps: dict[int, tuple[int, int]] = {}  # (epoch, round) of each known proposal
@@ -142,7 +110,8 @@ class Negotiator:
         self.state = to
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
-              last_obs: Sequence[int]) -> Action:
+              last_obs: Sequence[int], alive: frozenset[int] | None = None,
+              positions: Mapping[int, Point] | None = None) -> Action:
         """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send."""
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
@@ -229,3 +198,7 @@ class Negotiator:
             self._move(event, State.AWAIT_FINALS)
         self._round += 1
         return Send(self._proposal())
+
+
+Negotiator = DsaNegotiator  # the name every caller used before the seam had two implementations
+__all__ = ["Action", "Done", "DsaNegotiator", "Negotiator", "Outcome", "Plan", "Proposal", "Send"]

@@ -1,0 +1,251 @@
+"""The patrol negotiator: every vehicle flies its slot of a shared patrol plan; one exchange per epoch.
+
+Theory of operation. Each vehicle derives the fleet's patrol plan itself
+(``agentd.planning.patrol``: routes, vehicles per route, each vehicle's slot
+and schedule) from what every vehicle knows alike: the mission, the members
+(itself and the peers it sees alive) and where each member is (its last
+proposal's committed visit, else its home). The plan is rebuilt when the
+members or the mission's event rates change; the rebuild is aligned to a
+multiple of ``align`` epochs so that vehicles noticing a change a little apart
+still rebuild from the same instant.
+
+Each epoch is one exchange. ``begin`` announces the vehicle's committed visit
+(if any) and its *next* scheduled visit; ``on_proposals`` takes the peers'
+announcements (any that arrived; a peer not heard this epoch is planned
+around with its last known proposal, late ones included) and decides:
+
+- a free vehicle whose next visit's departure time has come takes it as its
+  new commitment, unless a peer holds a better claim on the same target at
+  about the same time (a committed visit beats a planned one, then the earlier
+  completion, then the lower id); then it yields and moves on to the next
+  position of its route, to be taken at the next epoch;
+- a vehicle early for its slot holds (waits) where it is: the spacing in time
+  is what keeps every target's gap at cycle / vehicles;
+- a committed vehicle keeps its commitment.
+
+Commitments never wait for a complete round: a stalled link delays what a
+vehicle knows of its peers, not its own schedule. Two vehicles can claim one
+target only if their plans disagree (different members or starts) and they do
+not hear each other; the first proposal that gets through resolves it.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Callable, Iterable, Mapping, Sequence
+
+from agentd.errors import PlanningError
+from agentd.model.mission import Point
+from agentd.model.problem import Problem
+from agentd.negotiation.base import Action, Done, Outcome, Proposal, Send
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
+
+
+class State(enum.Enum):
+    IDLE = "idle"
+    AWAIT_PROPOSALS = "await_proposals"
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanInputs:
+    """Everything a patrol plan is built from; equal inputs give equal plans on every vehicle."""
+
+    key: tuple[object, ...]
+    now: int
+    starts: Mapping[int, Start]
+
+
+Builder = Callable[[Problem, PlanInputs], PatrolPlan]
+
+
+def build(problem: Problem, inputs: PlanInputs) -> PatrolPlan:
+    """Build the plan for ``inputs`` (what the batch simulator calls inline and the daemon off its loop)."""
+    return plan_patrol(problem, inputs.starts, inputs.now)
+
+
+class PatrolNegotiator:
+    """One vehicle's side of the patrol negotiation (pure: no I/O, no clock; time comes in as steps)."""
+
+    kind = "patrol"
+    exchanges = 1
+
+    def __init__(self, problem: Problem, vehicle: int, *, align: int = 1, slack: int = 2,
+                 builder: Builder | None = build) -> None:
+        if vehicle not in problem.homes:
+            raise PlanningError(f"vehicle {vehicle} is not in the mission")
+        if align < 1 or slack < 0:
+            raise PlanningError(f"align must be >= 1 and slack >= 0, got {align}, {slack}")
+        self.problem = problem
+        self.vehicle = vehicle
+        self.align = align
+        self.slack = slack
+        self.builder = builder  # None: the driver builds plans itself (``wanted`` / ``install``)
+        self.plan: PatrolPlan | None = None
+        self.plan_key: tuple[object, ...] | None = None
+        self.wanted: PlanInputs | None = None  # a plan the driver should build off-line
+        self.known: dict[int, Itinerary] = {}
+        self._stamps: dict[int, tuple[int, int]] = {}
+        self.state = State.IDLE
+        self._epoch = -1
+        self._now = 0
+        self._situation: VehicleSituation | None = None
+        self._pos: int | None = None  # route position of my last taken visit (None: join my slot)
+        self._next: tuple[int, int, int] | None = None  # (route position, target, scheduled completion)
+        self._collisions = 0
+
+    @property
+    def epoch(self) -> int:
+        return self._epoch
+
+    @property
+    def round(self) -> int:
+        return 1
+
+    # ---------------------------------------------------------------- the plan
+
+    def _key(self, members: Sequence[int], now: int) -> tuple[object, ...]:
+        rates = tuple(m.p_at(now) for m in self.problem.utility.models)
+        return (tuple(members), rates)
+
+    def _start(self, vid: int, now: int, situation: VehicleSituation | None,
+               positions: Mapping[int, Point]) -> Start:
+        pb = self.problem
+        if situation is not None:
+            if situation.committed is not None:
+                return Start(vehicle=vid, ready=situation.committed.done, at=situation.committed.target)
+            if situation.at_target is not None:
+                return Start(vehicle=vid, ready=now, at=situation.at_target)
+            return Start(vehicle=vid, ready=now, steps_to=tuple(pb.legs_from(situation.position)[1]))
+        it = self.known.get(vid)
+        if it is not None and it.committed and it.visits:
+            head = it.visits[0]
+            return Start(vehicle=vid, ready=max(now, head.done), at=head.target)
+        where = positions.get(vid, pb.homes[vid])
+        return Start(vehicle=vid, ready=now, steps_to=tuple(pb.legs_from(where)[1]))
+
+    def _refresh_plan(self, epoch: int, now: int, situation: VehicleSituation, alive: frozenset[int],
+                      positions: Mapping[int, Point]) -> None:
+        members = sorted({self.vehicle} | {v for v in alive if v in self.problem.homes})
+        key = self._key(members, now)
+        if key == self.plan_key or epoch % self.align:
+            return
+        starts = {v: self._start(v, now, situation if v == self.vehicle else None, positions) for v in members}
+        inputs = PlanInputs(key=key, now=now, starts=starts)
+        if self.builder is None:
+            self.wanted = inputs
+            return
+        self.install(self.builder(self.problem, inputs), key)
+
+    def rebase(self, problem: Problem) -> None:
+        """The mission's geometry changed (a zone came or went): plan again over the new legs."""
+        self.problem, self.plan_key = problem, None
+
+    def install(self, plan: PatrolPlan, key: tuple[object, ...]) -> None:
+        """Adopt a plan built for ``key``; my slot is joined anew."""
+        self.plan, self.plan_key, self.wanted = plan, key, None
+        self._pos = self._next = None
+
+    # ---------------------------------------------------------------- the exchange
+
+    def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
+              last_obs: Sequence[int], alive: frozenset[int] | None = None,
+              positions: Mapping[int, Point] | None = None) -> Action:
+        """Announce my committed visit and my next scheduled one for ``epoch`` at step ``now``."""
+        if situation.vehicle != self.vehicle:
+            raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
+        self.state = State.AWAIT_PROPOSALS
+        self._epoch, self._now, self._situation = epoch, now, situation
+        members = alive if alive is not None else frozenset(self.problem.homes)
+        self._refresh_plan(epoch, now, situation, members, positions or {})
+        self._next = self._upcoming(now, situation)
+        visits: list[Visit] = [situation.committed] if situation.committed is not None else []
+        if self._next is not None:
+            _, k, done = self._next
+            visits.append(Visit(target=k, arrive=done - self.problem.t_obs, done=done))
+        mine = Itinerary(vehicle=self.vehicle, visits=tuple(visits), committed=situation.committed is not None)
+        return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine))
+
+    def _upcoming(self, now: int, situation: VehicleSituation) -> tuple[int, int, int] | None:
+        if self.plan is None:
+            return None
+        start = self._start(self.vehicle, now, situation, {})
+        nxt = next_visit(self.problem, self.plan, start, after=self._pos, slack=self.slack)
+        if nxt is not None and self._pos is not None:
+            slot = self.plan.slot(self.vehicle)
+            period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
+            if nxt[2] - start.ready - self.problem.t_obs > period:  # far behind or ahead of my slot: join it anew
+                nxt = next_visit(self.problem, self.plan, start, after=None, slack=self.slack)
+        return nxt
+
+    def _heard(self, received: Iterable[Proposal]) -> set[int]:
+        heard: set[int] = set()
+        for prop in received:
+            if prop.vehicle == self.vehicle:
+                continue
+            if prop.epoch == self._epoch:
+                heard.add(prop.vehicle)
+            stamp = (prop.epoch, prop.round)
+            if stamp >= self._stamps.get(prop.vehicle, (-1, -1)):
+                self._stamps[prop.vehicle] = stamp
+                self.known[prop.vehicle] = prop.itinerary
+        return heard
+
+    def _separation(self) -> int:
+        slot = self.plan.slot(self.vehicle) if self.plan is not None else None
+        period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
+        return max(self.problem.t_obs + 1, int(period // 2))
+
+    def _beaten(self, target: int, done: int) -> bool:
+        """Does a peer hold a better claim than mine (planned, completing at ``done``) on ``target``?
+
+        A peer's commitment to it always wins (whatever its ETA: it may be running
+        late); a peer's planned visit wins when it completes within half a slot
+        period of mine and earlier (then by lower id).
+        """
+        sep = self._separation()
+        mine = (1, done, self.vehicle)
+        for vid, it in self.known.items():
+            for i, v in enumerate(it.visits):
+                if v.target != target:
+                    continue
+                if i == 0 and it.committed:  # a peer flying to it or observing it: never two at once, however late
+                    return True
+                if abs(v.done - done) < sep and (1, v.done, vid) < mine:
+                    return True
+        return False
+
+    def on_proposals(self, received: Iterable[Proposal], *, alive: frozenset[int] | None = None) -> Action:
+        """Decide the epoch from the peers' announcements heard (missing ones: their last known)."""
+        if self.state is not State.AWAIT_PROPOSALS:
+            raise PlanningError(f"negotiator of vehicle {self.vehicle}: event 'proposals' is illegal in state {self.state.value!r}")
+        self.state = State.IDLE
+        heard = self._heard(received)
+        expected = (alive if alive is not None else frozenset(self.known)) - {self.vehicle}
+        complete = expected <= heard
+        sit = self._situation
+        assert sit is not None
+        if sit.committed is not None or self._next is None:
+            kept = Itinerary(vehicle=self.vehicle, visits=(sit.committed,) if sit.committed else (),
+                             committed=sit.committed is not None)
+            return Done(Outcome(itinerary=kept, complete=complete, replans=0, collisions=0))
+        j, k, done = self._next
+        pb = self.problem
+        start = self._start(self.vehicle, self._now, sit, {})
+        travel = 0 if start.at == k else (pb.leg_steps[start.at][k] if start.at is not None else start.steps_to[k])
+        if self._now < done - pb.t_obs - travel:  # early for my slot: hold here
+            wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
+            return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0))
+        arrive = self._now + travel
+        if self._beaten(k, arrive + pb.t_obs):
+            self._collisions += 1
+            self._pos, self._next = j, None  # yield: the next position of my route at the next epoch
+            return Done(Outcome(itinerary=Itinerary(vehicle=self.vehicle), complete=complete, replans=0, collisions=1))
+        self._pos, self._next = j, None
+        taken = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=arrive, done=arrive + pb.t_obs),),
+                          committed=True)
+        return Done(Outcome(itinerary=taken, complete=complete, replans=0, collisions=0))
+
+    def on_plan(self, itinerary: Itinerary) -> Action:
+        raise PlanningError(f"negotiator of vehicle {self.vehicle}: the patrol negotiator never asks for a plan")
