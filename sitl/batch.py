@@ -24,6 +24,7 @@ import numpy as np
 
 from agentd.model.mission import Point
 from agentd.model.problem import Problem
+from agentd.negotiation import make_negotiator
 from agentd.negotiation.dsa import Done, Negotiator, Plan, Proposal, Send
 from agentd.planning.central import plan_fleet
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
@@ -136,6 +137,62 @@ class DsaStrategy:
                     self.stats.incomplete += int(not action.outcome.complete)
                 actions[vid] = action
         self.exchanges.append(exchanges)
+        return outcome
+
+
+class NegotiatorStrategy:
+    """Every vehicle runs the mission's negotiator (``agentd.negotiation.make_negotiator``), exchanged over a ``LinkModel``.
+
+    The same driving loop as ``DsaStrategy`` for any negotiator of the seam:
+    send, deliver, feed back, plan on request, until every vehicle is done.
+    """
+
+    def __init__(self, problem: Problem, seed: int, *, kind: str, link: LinkModel | None = None,
+                 max_expansions: int = 48) -> None:
+        self.problem = problem
+        self.name = kind
+        self.kind = kind
+        self.seed = seed
+        self.max_expansions = max_expansions
+        self.vehicles = sorted(problem.homes)
+        self.negotiators = {vid: make_negotiator(kind, problem, vid, rng=random.Random(f"{seed}/{kind}/{vid}"),
+                                                 max_expansions=max_expansions) for vid in self.vehicles}
+        self.link = link or LinkModel()
+        self.net_rng = random.Random(f"{seed}/net")
+        self.stats = NegotiationStats()
+        self._epoch = 0
+        self._late: dict[int, list[Proposal]] = {vid: [] for vid in self.vehicles}
+
+    _deliver = DsaStrategy._deliver
+
+    def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
+               last_obs: Sequence[int]) -> dict[int, Itinerary]:
+        self.stats.epochs += 1
+        epoch = self._epoch
+        self._epoch += 1
+        alive = frozenset(situations)
+        positions = {vid: s.position for vid, s in situations.items()}
+        actions: dict[int, Send | Plan | Done] = {
+            vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
+                                             previous=previous.get(vid), last_obs=last_obs, alive=alive,
+                                             positions=positions)
+            for vid in sorted(situations)}
+        outcome: dict[int, Itinerary] = {}
+        while len(outcome) < len(actions):
+            sent = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
+            for vid in sorted(actions):
+                if vid in outcome:
+                    continue
+                action = self.negotiators[vid].on_proposals(self._deliver(sent, vid), alive=alive)
+                while isinstance(action, Plan):
+                    self.stats.planner_calls += 1
+                    action = self.negotiators[vid].on_plan(best_plan(self.problem, action.request))
+                if isinstance(action, Done):
+                    outcome[vid] = action.outcome.itinerary
+                    self.stats.replans += action.outcome.replans
+                    self.stats.collisions += action.outcome.collisions
+                    self.stats.incomplete += int(not action.outcome.complete)
+                actions[vid] = action
         return outcome
 
 

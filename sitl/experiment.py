@@ -26,13 +26,13 @@ from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
 from agentd.model.mission import Mission, PlannerConfig, Rank
 from agentd.model.problem import FreeSpace, Problem
 from sitl.baselines import GreedyStrategy, TspCycleStrategy
-from sitl.batch import CentralStrategy, DsaStrategy, Strategy, simulate
+from sitl.batch import CentralStrategy, DsaStrategy, NegotiatorStrategy, Strategy, simulate
 from sitl.progress import Progress
 from sitl.scenarios import paper_mission
 from sitl.summary import PAPER, PAPER_EFFICIENCY, format_sweep, format_table, summarize_strategy
 
 SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission}
-STRATEGIES: tuple[str, ...] = ("decentralized", "centralized", "tsp-cycle", "greedy")
+STRATEGIES: tuple[str, ...] = ("patrol", "decentralized", "centralized", "tsp-cycle", "greedy")
 RANKS: tuple[str, ...] = tuple(r.value for r in Rank)
 
 
@@ -78,6 +78,8 @@ class RunOutcome:
 
 def make_strategy(name: str, problem: Problem, seed: int, config: ExperimentConfig) -> Strategy:
     """A fresh strategy instance for one run."""
+    if name == "patrol":
+        return NegotiatorStrategy(problem, seed, kind="patrol", max_expansions=config.max_expansions)
     if name == "decentralized":
         return DsaStrategy(problem, seed, max_expansions=config.max_expansions)
     if name == "centralized":
