@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import random
 from typing import Any, Awaitable, Callable
 
@@ -34,9 +35,9 @@ from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, percen
 from agentd.daemon.perceptions import EpochTick, EventKind, ItemReached, MissionAccepted, NewNoFlyZone, NewThreat, Perception
 from agentd.daemon.scheduler import Reaction, Scheduler
 from agentd.errors import MissionError
-from agentd.model.mission import Mission
+from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
-from agentd.negotiation.dsa import Negotiator, Outcome, Proposal
+from agentd.negotiation import Negotiator, Outcome, Proposal, make_negotiator
 from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.security import Verifier
 from agentd.store import StateStore
@@ -48,6 +49,7 @@ from agentd.transport.keys import Keys
 log = logging.getLogger("agentd.agent")
 
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
+PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
@@ -269,9 +271,14 @@ class Agent(Inbound, Catchup):
         assert b.mission is not None and b.problem is not None
         self.counters["missions_accepted"] += 1
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
-        self.negotiator = Negotiator(b.problem, self.vid, rng=rng, max_expansions=self.config.max_expansions)
+        self.negotiator = make_negotiator(b.mission.negotiation.kind, b.problem, self.vid, rng=rng,
+                                          max_expansions=self.config.max_expansions, align=PLAN_ALIGN_EPOCHS,
+                                          defer_plans=True)
         self.driver.negotiator = self.negotiator
-        self.driver.round_timeout = self.config.round_timeout_s or b.mission.dsa.round_timeout_s
+        # DSA waits at most the mission's round timeout per round; the patrol exchange may use the whole Planning
+        # budget (the verified bound on how long a reaction may take), so a slow link delays it, never stalls it
+        dsa = b.mission.negotiation.kind is NegotiationKind.DSA
+        self.driver.round_timeout = self.config.round_timeout_s or (b.mission.dsa.round_timeout_s if dsa else math.inf)
         self.autopilot.origin = b.mission.origin
         self.flight.altitude_m = b.mission.altitude_m
         self.flight.speed_mps = b.mission.v0
@@ -372,7 +379,11 @@ class Agent(Inbound, Catchup):
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), alive=b.alive_peers(), problem=b.problem, goal=b.goal, library=self.library,
-            deadline=deadline - self.config.margin_s, valid=self.valid)
+            deadline=deadline - self.config.margin_s, valid=self.valid, positions=self.peer_positions())
+
+    def peer_positions(self) -> dict[int, tuple[float, float]]:
+        """Where each peer last said it was (its state), for a patrol plan's starts."""
+        return {v: p.state.position for v, p in self.beliefs.peers.items() if p.state is not None}
 
     def _set_itinerary(self, it: Itinerary | None) -> None:
         """Change the agreed itinerary, logging every change of commitment (tests and audits read them)."""
@@ -392,7 +403,7 @@ class Agent(Inbound, Catchup):
         if b.problem is None or b.mission is None or self.negotiator is None:
             return
         empty = self.keep_commitment_only() if not (b.recalled or b.low_fuel) else self.empty_itinerary()
-        for rnd in range(1, self.negotiator.n_neg + 2):
+        for rnd in range(1, self.negotiator.exchanges + 1):
             await self._publish_proposal(Proposal(vehicle=self.vid, epoch=b.epoch, round=rnd, itinerary=empty))
 
     async def enable(self, it: Itinerary) -> None:

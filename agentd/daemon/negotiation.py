@@ -1,4 +1,4 @@
-"""Drives the pure DSA ``Negotiator`` over the network for one decision epoch.
+"""Drives the mission's pure ``Negotiator`` (DSA or patrol) over the network for one decision epoch.
 
 The driver is the only place where negotiation meets time and I/O: it
 publishes each round's proposal, waits for the live peers' proposals of the
@@ -14,12 +14,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import time
 from typing import Awaitable, Callable
 
 from agentd.daemon.library import Library, run_planner
 from agentd.model.mission import Mission
 from agentd.model.problem import Problem
-from agentd.negotiation.dsa import Done, Negotiator, Outcome, Plan, Proposal, Send
+from agentd.negotiation.base import Done, Negotiator, Outcome, Plan, Proposal, Send
+from agentd.negotiation.patrol import PatrolNegotiator, build as build_patrol
 from agentd.planning.broker import choose
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd import wire
@@ -100,20 +102,55 @@ class NegotiationDriver:
         self.plan_cut = plan_cut
         self.slowdown_s = slowdown_s
         self.counters = {"epochs": 0, "rounds": 0, "rounds_timed_out": 0, "planner_calls": 0, "planner_cuts": 0,
-                         "incomplete": 0, "cut_negotiations": 0}
+                         "incomplete": 0, "cut_negotiations": 0, "patrol_plans": 0, "yields": 0}
+        self._building: asyncio.Future | None = None  # a patrol plan being built off the loop
+        self.plan_ms: list[float] = []  # wall time of each patrol plan build
         self.last_round_ms: list[float] = []
         self.epoch_ms: list[float] = []  # wall time of each complete negotiation (all rounds), last 1000
 
+    def _patrol_plans(self, problem: Problem) -> None:
+        """Install a patrol plan built off the loop; start building the one the negotiator wants."""
+        neg = self.negotiator
+        if not isinstance(neg, PatrolNegotiator):
+            return
+        if neg.problem is not problem:  # a zone changed the legs: the plan is rebuilt over the new ones
+            neg.rebase(problem)
+        job = self._building
+        if job is not None and job.done():
+            self._building = None
+            if job.exception() is not None:
+                log.error("patrol.plan_failed error=%s", job.exception())
+            else:
+                plan, key, built_on, ms = job.result()
+                if built_on is neg.problem:
+                    neg.install(plan, key)
+                    self.counters["patrol_plans"] += 1
+                    self.plan_ms.append(ms)
+                    del self.plan_ms[:-50]
+                    log.info("patrol.plan routes=%d predicted_eci=%.5f build_ms=%.0f", len(plan.groups), plan.predicted, ms)
+        if self._building is None and neg.wanted is not None:
+            inputs, target = neg.wanted, neg.problem
+            neg.wanted = None
+
+            def work():  # runs in a worker thread: the plan is pure computation
+                t0 = time.perf_counter()
+                return build_patrol(target, inputs), inputs.key, target, (time.perf_counter() - t0) * 1000.0
+
+            self._building = asyncio.get_running_loop().run_in_executor(None, work)
+
     async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
-                        deadline: float, valid: Callable[[Itinerary], bool]) -> Outcome:
-        """One epoch: N_neg rounds and the commit round, all before ``deadline`` (loop time)."""
+                        deadline: float, valid: Callable[[Itinerary], bool],
+                        positions: dict[int, tuple[float, float]] | None = None) -> Outcome:
+        """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``."""
         loop = asyncio.get_running_loop()
         began = loop.time()
         self.counters["epochs"] += 1
         self.inbox.forget_before(epoch - 1)
-        action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs)
-        exchanges = self.negotiator.n_neg + 1
+        self._patrol_plans(problem)
+        action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
+                                       alive=alive, positions=positions)
+        exchanges = self.negotiator.exchanges
         while True:
             if isinstance(action, Send):
                 started = loop.time()
@@ -142,7 +179,9 @@ class NegotiationDriver:
                     committed=situation.committed is not None)
                 action = self.negotiator.on_plan(picked)
             elif isinstance(action, Done):
+                self._patrol_plans(problem)
                 self.counters["incomplete"] += int(not action.outcome.complete)
+                self.counters["yields"] += action.outcome.collisions if self.negotiator.kind == "patrol" else 0
                 self.epoch_ms.append((loop.time() - began) * 1000.0)
                 del self.epoch_ms[:-1000]
                 return action.outcome
