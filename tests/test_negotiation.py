@@ -8,7 +8,7 @@ import pytest
 
 from agentd.errors import PlanningError
 from agentd.model.problem import Problem
-from agentd.negotiation.conflicts import check_strategic_collisions, commitment_filter
+from agentd.planning.conflicts import check_strategic_collisions, commitment_filter
 from agentd.negotiation.dsa import Done, Negotiator, Plan, Send, State
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.micro import best_plan

@@ -31,7 +31,7 @@ from agentd.errors import PlanningError
 from agentd.model.mission import Point
 from agentd.model.problem import Problem
 from agentd.negotiation.base import Action, Done, Outcome, Plan, Proposal, Send
-from agentd.negotiation.conflicts import check_strategic_collisions, commitment_filter, resolve
+from agentd.planning.conflicts import check_strategic_collisions, commitment_filter, resolve
 from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.planning.micro import PlanRequest
 

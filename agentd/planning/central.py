@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 from agentd.model.problem import Problem
-from agentd.negotiation.conflicts import check_strategic_collisions, commitment_filter, resolve
+from agentd.planning.conflicts import check_strategic_collisions, commitment_filter, resolve
 from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.planning.micro import PlanRequest, best_plan
 

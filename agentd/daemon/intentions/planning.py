@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 from agentd.daemon.library import run_planner
 from agentd.daemon.perceptions import EventKind
 from agentd.daemon.scheduler import Reaction
-from agentd.negotiation.conflicts import check_strategic_collisions
+from agentd.planning.conflicts import check_strategic_collisions
 from agentd.planning.micro import PlanRequest
 
 if TYPE_CHECKING:

@@ -1,4 +1,7 @@
-"""Strategic collisions between proposals, and the commitment filter (section 5.2).
+"""Strategic collisions between itineraries, and the commitment filter (section 5.2).
+
+Planning-layer rules shared by the DSA negotiator and the centralized baseline
+(the negotiation layer imports planning, never the other way round).
 
 The rule of Figure 5-1: when two proposals contain the same target, the
 vehicle that completes its observation first keeps it. Refinements that make
