@@ -24,7 +24,7 @@ import numpy as np
 
 from agentd.model.mission import Point
 from agentd.model.problem import Problem
-from agentd.negotiation import make_negotiator
+from agentd.negotiation import PatrolNegotiator, make_negotiator
 from agentd.negotiation.dsa import Done, Negotiator, Plan, Proposal, Send
 from agentd.planning.central import plan_fleet
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
@@ -164,6 +164,25 @@ class NegotiatorStrategy:
         self._late: dict[int, list[Proposal]] = {vid: [] for vid in self.vehicles}
 
     _deliver = DsaStrategy._deliver
+
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """The mission changed (targets, zones, rates) or the fleet did: lost vehicles are known gone."""
+        self.problem = problem
+        for vid in sorted(set(self.negotiators) - vehicles):
+            del self.negotiators[vid]
+        for vid in sorted(vehicles - set(self.negotiators)):
+            self.negotiators[vid] = make_negotiator(self.kind, problem, vid, rng=random.Random(f"{self.seed}/{self.kind}/{vid}"),
+                                                    max_expansions=self.max_expansions)
+            self._late.setdefault(vid, [])
+        for neg in self.negotiators.values():
+            for gone in [v for v in neg.known if v not in vehicles]:
+                neg.known.pop(gone, None)
+            if isinstance(neg, PatrolNegotiator):
+                neg.rebase(problem)
+                neg.known.clear()  # target indices may have changed: the next exchange tells all again
+            else:
+                neg.problem = problem
+                neg.known.clear()
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:

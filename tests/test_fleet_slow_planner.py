@@ -1,4 +1,7 @@
-"""A daemon whose planner is far too slow for its budget, in a real 2-vehicle fleet.
+"""A daemon whose planner is far too slow for its budget, in a real 2-vehicle fleet running the paper's DSA.
+
+(The DSA plans with the micro planner at every round; the patrol negotiator does
+not call it at epochs, so the DSA is what exercises the cut.)
 
 The cut must happen on time (the negotiation rounds and the status queryable
 keep their pace), the partial itineraries found before each cut are used (the
@@ -21,8 +24,15 @@ pytestmark = pytest.mark.fleet
 MISSION = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
 
 
+def dsa_mission(tmp_path: Path) -> Path:
+    """The example mission with the paper's DSA as its negotiator."""
+    path = tmp_path / "example-dsa.yaml"
+    path.write_text(MISSION.read_text() + "\nnegotiation: {kind: dsa}\n")
+    return path
+
+
 def test_slowed_planner_is_cut_and_the_vehicle_keeps_flying(tmp_path: Path) -> None:
-    fleet = Fleet(mission=MISSION, workdir=tmp_path, vehicles=[1, 2], speedup=8.0,
+    fleet = Fleet(mission=dsa_mission(tmp_path), workdir=tmp_path, vehicles=[1, 2], speedup=8.0,
                   agentd_args={1: ["--planner-slowdown", "0.02"]})
     with fleet:
         deadline = time.monotonic() + 90

@@ -49,6 +49,7 @@ from agentd.transport.keys import Keys
 log = logging.getLogger("agentd.agent")
 
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
+SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
@@ -379,7 +380,28 @@ class Agent(Inbound, Catchup):
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), alive=b.alive_peers(), problem=b.problem, goal=b.goal, library=self.library,
-            deadline=deadline - self.config.margin_s, valid=self.valid, positions=self.peer_positions())
+            deadline=deadline - self.config.margin_s, valid=self.valid, positions=self.peer_positions(),
+            gone=self.gone_peers())
+
+    def gone_peers(self) -> frozenset[int]:
+        """Silent peers known to be out of the way: last seen returning home or landing, or silent beyond their fuel.
+
+        Until then a silent peer is taken to be where it was, still on its
+        committed target (physical deconfliction: nobody flies into it).
+        """
+        b = self.beliefs
+        if b.mission is None:
+            return frozenset()
+        now, burn, v0 = self.clock.now(), b.mission.fuel.burn_per_m, b.mission.v0
+        out = set()
+        for vid, peer in b.peers.items():
+            st = peer.state
+            if peer.alive or vid == self.vid or st is None:
+                continue
+            endurance = st.fuel / (burn * v0) if burn > 0 else SILENT_NO_FUEL_S
+            if st.mode.upper() in ("RTL", "LAND", "LANDED") or now - st.t > endurance:
+                out.add(vid)
+        return frozenset(out)
 
     def peer_positions(self) -> dict[int, tuple[float, float]]:
         """Where each peer last said it was (its state), for a patrol plan's starts."""
@@ -487,6 +509,9 @@ class Agent(Inbound, Catchup):
             "timing": self.monitor.snapshot(),
             "round_ms": self.driver.last_round_ms[-20:],
             "negotiation_ms": percentiles(self.driver.epoch_ms),
+            "negotiator": self.negotiator.kind if self.negotiator is not None else None,
+            "stalled": self.driver.stalled,
+            "no_commitment_epochs": self.driver.no_commitment_epochs,
             "negotiation_ms_samples": self.driver.epoch_ms[-200:],
         }
 

@@ -88,6 +88,9 @@ class Inbox:
                 pass
 
 
+STALL_EPOCHS = 5  # a free vehicle without a new commitment for this many epochs is flagged as stalled
+
+
 class NegotiationDriver:
     """One vehicle's negotiation runs, epoch after epoch."""
 
@@ -102,11 +105,28 @@ class NegotiationDriver:
         self.plan_cut = plan_cut
         self.slowdown_s = slowdown_s
         self.counters = {"epochs": 0, "rounds": 0, "rounds_timed_out": 0, "planner_calls": 0, "planner_cuts": 0,
-                         "incomplete": 0, "cut_negotiations": 0, "patrol_plans": 0, "yields": 0}
+                         "incomplete": 0, "cut_negotiations": 0, "patrol_plans": 0, "yields": 0, "stalls": 0}
+        self.no_commitment_epochs = 0  # epochs in a row a free vehicle took no commitment it was not waiting for
+        self.stalled = False
         self._building: asyncio.Future | None = None  # a patrol plan being built off the loop
         self.plan_ms: list[float] = []  # wall time of each patrol plan build
         self.last_round_ms: list[float] = []
         self.epoch_ms: list[float] = []  # wall time of each complete negotiation (all rounds), last 1000
+
+    def _watch_stall(self, situation: VehicleSituation, outcome: Outcome, epoch: int) -> None:
+        """Count epochs a free vehicle goes without a new commitment it was not waiting for; flag a stall."""
+        if situation.committed is not None or outcome.itinerary.committed or outcome.waiting:
+            if self.stalled:
+                log.warning("negotiation.stall_over vehicle=%d epoch=%d after_epochs=%d", self.vehicle, epoch,
+                            self.no_commitment_epochs)
+            self.no_commitment_epochs, self.stalled = 0, False
+            return
+        self.no_commitment_epochs += 1
+        if self.no_commitment_epochs >= STALL_EPOCHS and not self.stalled:
+            self.stalled = True
+            self.counters["stalls"] += 1
+            log.warning("negotiation.stalled vehicle=%d epoch=%d no_new_commitment_epochs=%d incomplete=%d",
+                        self.vehicle, epoch, self.no_commitment_epochs, self.counters["incomplete"])
 
     def _patrol_plans(self, problem: Problem) -> None:
         """Install a patrol plan built off the loop; start building the one the negotiator wants."""
@@ -141,13 +161,18 @@ class NegotiationDriver:
     async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
                         deadline: float, valid: Callable[[Itinerary], bool],
-                        positions: dict[int, tuple[float, float]] | None = None) -> Outcome:
+                        positions: dict[int, tuple[float, float]] | None = None,
+                        gone: frozenset[int] = frozenset()) -> Outcome:
         """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``."""
         loop = asyncio.get_running_loop()
         began = loop.time()
         self.counters["epochs"] += 1
         self.inbox.forget_before(epoch - 1)
         self._patrol_plans(problem)
+        if isinstance(self.negotiator, PatrolNegotiator):
+            for vid in gone & set(self.negotiator.known):
+                self.negotiator.forget(vid)
+                log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
                                        alive=alive, positions=positions)
         exchanges = self.negotiator.exchanges
@@ -181,10 +206,14 @@ class NegotiationDriver:
             elif isinstance(action, Done):
                 self._patrol_plans(problem)
                 self.counters["incomplete"] += int(not action.outcome.complete)
+                self._watch_stall(situation, action.outcome, epoch)
                 self.counters["yields"] += action.outcome.collisions if self.negotiator.kind == "patrol" else 0
                 self.epoch_ms.append((loop.time() - began) * 1000.0)
                 del self.epoch_ms[:-1000]
                 return action.outcome
+
+
+STALL_EPOCHS = 5  # a free vehicle without a new commitment for this many epochs is flagged as stalled
 
 
 def percentiles(values: list[float]) -> dict[str, float]:

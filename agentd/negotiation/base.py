@@ -53,6 +53,7 @@ class Outcome:
     complete: bool  # every live peer's proposal of the last exchange was heard
     replans: int
     collisions: int
+    waiting: bool = False  # no new commitment by design (early for its patrol slot), not for want of agreement
 
 
 @dataclass(frozen=True)

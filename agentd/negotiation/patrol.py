@@ -142,6 +142,11 @@ class PatrolNegotiator:
         """The mission's geometry changed (a zone came or went): plan again over the new legs."""
         self.problem, self.plan_key = problem, None
 
+    def forget(self, vehicle: int) -> None:
+        """A peer known to be gone (landed, returned home, lost): its last claims no longer block anything."""
+        self.known.pop(vehicle, None)
+        self._stamps.pop(vehicle, None)
+
     def install(self, plan: PatrolPlan, key: tuple[object, ...]) -> None:
         """Adopt a plan built for ``key``; my slot is joined anew."""
         self.plan, self.plan_key, self.wanted = plan, key, None
@@ -236,7 +241,7 @@ class PatrolNegotiator:
         travel = 0 if start.at == k else (pb.leg_steps[start.at][k] if start.at is not None else start.steps_to[k])
         if self._now < done - pb.t_obs - travel:  # early for my slot: hold here
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
-            return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0))
+            return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0, waiting=True))
         arrive = self._now + travel
         if self._beaten(k, arrive + pb.t_obs):
             self._collisions += 1

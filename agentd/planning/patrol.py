@@ -26,6 +26,7 @@ they are (``Start``).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -161,14 +162,31 @@ def _extra_visits(problem: Problem, route: list[int], n: int, rates: Sequence[tu
     return route, best_cost
 
 
+_structures: "weakref.WeakKeyDictionary[Problem, dict]" = weakref.WeakKeyDictionary()
+
+
 def structure(problem: Problem, targets: Sequence[int], n_vehicles: int, now: int) -> tuple[list[list[int]], list[int], float]:
-    """The routes, vehicles per route and predicted mean ECI of the best structure found."""
+    """The routes, vehicles per route and predicted mean ECI of the best structure found.
+
+    A pure function of its arguments, memoised per problem: vehicles simulated
+    in one process (the batch simulator) share the work.
+    """
     if n_vehicles < 1:
         raise PlanningError("a patrol needs at least one vehicle")
     targets = sorted(targets)
     if not targets:
         return [], [], 0.0
     rates = eci_rate(problem, now)
+    memo = _structures.setdefault(problem, {})
+    key = (tuple(targets), n_vehicles, tuple(rates))
+    if key not in memo:
+        memo[key] = _search(problem, targets, n_vehicles, rates)
+    routes, counts, cost = memo[key]
+    return [list(r) for r in routes], list(counts), cost
+
+
+def _search(problem: Problem, targets: list[int], n_vehicles: int,
+            rates: Sequence[tuple[float, bool]]) -> tuple[list[list[int]], list[int], float]:
     base = _tour(problem, targets)
     candidates: list[tuple[float, int, list[list[int]], list[int]]] = []
     legs = problem.leg_steps

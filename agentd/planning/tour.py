@@ -16,6 +16,7 @@ from agentd.errors import PlanningError
 # Iterations of PyVRP's genetic search: enough to reach the optimum on the paper's
 # 20-target instances (checked against an exact solver), about 0.7 s for 200 targets.
 ITERATIONS_SMALL = 300
+ITERATIONS_TINY = 100  # up to 12 nodes
 ITERATIONS_LARGE = 500
 SEED = 1
 
@@ -41,7 +42,8 @@ def solve_tour(cost: Sequence[Sequence[int]], *, iterations: int | None = None, 
         for j, b in enumerate(locations):
             if i != j:
                 model.add_edge(a, b, distance=int(row[j]))
-    its = iterations if iterations is not None else (ITERATIONS_SMALL if n <= 60 else ITERATIONS_LARGE)
+    its = iterations if iterations is not None else (
+        ITERATIONS_TINY if n <= 12 else ITERATIONS_SMALL if n <= 60 else ITERATIONS_LARGE)
     result = model.solve(stop=MaxIterations(its), seed=seed, collect_stats=False, display=False)
     routes = result.best.routes()
     if len(routes) != 1:
