@@ -28,10 +28,11 @@ from agentd.model.problem import FreeSpace, Problem
 from sitl.baselines import GreedyStrategy, TspCycleStrategy
 from sitl.batch import CentralStrategy, DsaStrategy, Strategy, simulate
 from sitl.progress import Progress
-from sitl.scenarios import paper_mission
+from sitl.scenarios import clustered_mission, paper_mission, priority_mission
 from sitl.summary import PAPER, PAPER_EFFICIENCY, format_sweep, format_table, summarize_strategy
 
-SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission}
+SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission, "priority": priority_mission,
+                                                  "clustered": clustered_mission}
 STRATEGIES: tuple[str, ...] = ("decentralized", "centralized", "tsp-cycle", "greedy")
 RANKS: tuple[str, ...] = tuple(r.value for r in Rank)
 
