@@ -2,7 +2,7 @@
 
 Theory of operation. Both implement ``sitl.batch.Strategy`` and plan nothing:
 they show where DSA stands between a simple heuristic and a near-optimal cyclic
-patrol (DESIGN.md, "How good the paper's planners are").
+patrol, the looping waypoint mission (DO_JUMP) PX4 and ArduPilot users fly.
 
 - ``TspCycleStrategy`` builds once one good closed tour of every target
   (nearest neighbour from every start, then 2-opt and Or-opt to convergence;
@@ -10,7 +10,11 @@ patrol (DESIGN.md, "How good the paper's planners are").
   ``i`` gets the starting target whose tour phase, less the time it needs to
   get there from home, is closest to ``i × cycle / N``. Each vehicle then
   cycles the tour forever, so in steady state every target is revisited every
-  ``cycle / N`` steps.
+  ``cycle / N`` steps. Its repair after a scheduled event (``reconfigure``)
+  is what an operator would do by uploading a new loop mission, with global
+  knowledge: a new tour over the current targets and map, and the surviving
+  vehicles re-spaced evenly on it from where they are (each finishes the
+  visit it is on first), so the revisit period becomes ``cycle / N_live``.
 - ``GreedyStrategy`` sends each free vehicle (in id order) to the target with
   the best idleness gained per step spent, ``(now − last_obs + travel) /
   (travel + t_obs)``, among the targets nobody else is committed to.
@@ -128,9 +132,18 @@ class TspCycleStrategy:
     def __init__(self, problem: Problem, *, lookahead: int = 3) -> None:
         if lookahead < 1:
             raise ValueError(f"lookahead must be >= 1 visit, got {lookahead}")
-        self.problem = problem
         self.lookahead = lookahead
         self.stats = NegotiationStats()
+        self._tour(problem)
+        pb = problem
+        approach = {vid: [pb.steps_for(pb.home_m[vid][k]) + pb.t_obs for k in self.tour] for vid in sorted(pb.homes)}
+        self.starts = self._spread(approach)
+        self._next: dict[int, int] = dict(self.starts)  # each vehicle's next target, when not the tour's successor
+        self._respace = False
+
+    def _tour(self, problem: Problem) -> None:
+        """One good closed tour of ``problem``'s targets and each one's phase on it."""
+        self.problem = problem
         self.tour = good_tour(problem.leg_m)
         self.length_m = tour_length(problem.leg_m, self.tour)
         n = len(self.tour)
@@ -141,12 +154,32 @@ class TspCycleStrategy:
             self.phase.append(self.phase[-1] + problem.leg_steps[a][b] + problem.t_obs)
         self.cycle_steps = self.phase[-1] + (problem.leg_steps[self.tour[-1]][self.tour[0]] + problem.t_obs if n > 1
                                              else problem.t_obs)
-        self.starts = self._spread()
 
-    def _spread(self) -> dict[int, int]:
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """The operator's repair: a new tour with global knowledge, the survivors re-spaced at the next decision."""
+        self._tour(problem)
+        self._next = {}
+        self._respace = True
+
+    def _approach(self, now: int, sit: VehicleSituation) -> list[int]:
+        """Steps from ``now`` until this vehicle could complete an observation of each tour target.
+
+        A committed vehicle finishes its visit first (observing that target
+        again costs nothing more); a free one leaves from where it is.
+        """
+        pb, c = self.problem, sit.committed
+        if c is not None:
+            wait = max(0, c.done - now)
+            return [wait + (0 if k == c.target else pb.leg_steps[c.target][k] + pb.t_obs) for k in self.tour]
+        steps = _steps_to(pb, sit)
+        return [steps[k] + pb.t_obs for k in self.tour]
+
+    def _spread(self, approach: Mapping[int, list[int]]) -> dict[int, int]:
         """Each vehicle's starting target, so that the fleet's phases on the cycle are evenly spaced.
 
-        A vehicle that starts with ``tour[i]`` sits, at time 0, at the virtual
+        ``approach[vid][i]``: steps until the vehicle could complete its first
+        observation of ``tour[i]`` (from home at start-up, from where it is
+        after a repair). A vehicle that starts with ``tour[i]`` sits, now, at the virtual
         phase ``phase[i] − approach`` of the cycle. Candidates put the first
         vehicle exactly on its slot (every starting target in turn) and the
         others as close to theirs as they can. The steady-state mean idleness
@@ -154,12 +187,11 @@ class TspCycleStrategy:
         within half a step of the best one, the earliest first visit of every
         target wins (the transient matters too over a finite horizon).
         """
-        pb, vids, n_targets, cycle = self.problem, sorted(self.problem.homes), len(self.tour), self.cycle_steps
-        approach = {vid: [pb.steps_for(pb.home_m[vid][k]) + pb.t_obs for k in self.tour] for vid in vids}
+        vids, n_targets, cycle = sorted(approach), len(self.tour), self.cycle_steps
         offsets = {vid: [(self.phase[i] - approach[vid][i]) % cycle for i in range(n_targets)] for vid in vids}
         gap = cycle / len(vids)
-        # with one common home every slot order is the same; otherwise try them all (small fleets)
-        same_home = len({pb.homes[v] for v in vids}) == 1
+        # from one common place every slot order is the same; otherwise try them all (small fleets)
+        same_home = len({tuple(approach[v]) for v in vids}) == 1
         orders = [tuple(range(len(vids)))] if same_home or len(vids) > 6 else list(permutations(range(len(vids))))
         candidates: list[tuple[float, int, dict[int, int]]] = []
         for anchor in range(n_targets):
@@ -183,19 +215,46 @@ class TspCycleStrategy:
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:
-        """Keep committed vehicles on course; send each free one to the next target of its cycle."""
+        """Keep committed vehicles on course; send each free one to the next target of its cycle.
+
+        After a repair every vehicle gets its new starting target (the
+        committed ones once their visit is done).
+        """
         self.stats.epochs += 1
+        if self._respace:
+            self._respace = False
+            self._next = self._spread({vid: self._approach(now, sit) for vid, sit in situations.items()})
+        pb = self.problem
         out: dict[int, Itinerary] = {}
         for vid, sit in situations.items():
-            if sit.committed is not None and vid in previous:
+            c = sit.committed
+            if c is not None and vid in self._next:  # finish the visit, then join the new loop
+                if self._next[vid] == c.target:
+                    self._next[vid] = self._succ[c.target]
+                ks = self._chain(self._next[vid])  # popped when the vehicle is free again
+                tail = _timed(pb, vid, c.done, pb.leg_steps[c.target][ks[0]], ks).visits
+                out[vid] = Itinerary(vehicle=vid, visits=(c, *tail), committed=True)
+                continue
+            if c is not None and vid in previous:
                 out[vid] = previous[vid]
                 continue
-            first = self.starts[vid] if sit.at_target is None else self._succ[sit.at_target]
-            ks = [first]
-            while len(ks) < self.lookahead:
-                ks.append(self._succ[ks[-1]])
-            out[vid] = _timed(self.problem, vid, now, _steps_to(self.problem, sit)[first], ks)
+            steps = _steps_to(pb, sit)
+            if vid in self._next:
+                first = self._next.pop(vid)
+            elif sit.at_target is not None:
+                first = self._succ[sit.at_target]
+            else:  # nowhere on the loop (cannot happen after a repair): join it at the nearest target
+                first = min(self.tour, key=lambda k: (steps[k], k))
+            ks = self._chain(first)
+            out[vid] = _timed(pb, vid, now, steps[first], ks)
         return out
+
+    def _chain(self, first: int) -> list[int]:
+        """``first`` and its successors on the tour, ``lookahead`` targets in all."""
+        ks = [first]
+        while len(ks) < self.lookahead:
+            ks.append(self._succ[ks[-1]])
+        return ks
 
 
 def _circular(a: float, b: float, period: float) -> float:
@@ -211,6 +270,10 @@ class GreedyStrategy:
     def __init__(self, problem: Problem) -> None:
         self.problem = problem
         self.stats = NegotiationStats()
+
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """Pick from the new problem's targets; the heuristic has no other state."""
+        self.problem = problem
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:

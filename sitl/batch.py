@@ -17,7 +17,7 @@ comes from the seed, so a seed reproduces a run exactly.
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Protocol, Sequence
 
 import numpy as np
@@ -29,6 +29,7 @@ from agentd.planning.central import plan_fleet
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.micro import best_plan
 from sitl.kinematics import advance
+from sitl.timeline import Revision, Timeline, static_timeline
 
 
 class Strategy(Protocol):
@@ -38,6 +39,14 @@ class Strategy(Protocol):
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]: ...
+
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """Switch to a new mission revision at step ``now``: ``problem`` is the new one, ``vehicles`` the live fleet.
+
+        Target indices may differ from the previous problem's (ids are stable);
+        the simulator has already remapped every itinerary it passes in.
+        """
+        ...
 
 
 @dataclass
@@ -72,6 +81,8 @@ class DsaStrategy:
     def __init__(self, problem: Problem, seed: int, *, link: LinkModel | None = None, max_expansions: int = 48,
                  p: float | None = None, n_neg: int | None = None) -> None:
         self.problem = problem
+        self.seed = seed
+        self._options = {"max_expansions": max_expansions, "p": p, "n_neg": n_neg}
         self.vehicles = sorted(problem.homes)
         self.negotiators = {
             vid: Negotiator(problem, vid, rng=random.Random(f"{seed}/dsa/{vid}"), max_expansions=max_expansions,
@@ -84,6 +95,21 @@ class DsaStrategy:
         self.exchanges: list[int] = []  # proposal exchanges each epoch took
         self._epoch = 0
         self._late: dict[int, list[Proposal]] = {vid: [] for vid in self.vehicles}
+
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """A new Negotiator per live vehicle for the new problem, each keeping its RNG; a joiner gets a fresh one.
+
+        Proposals still in flight name the old target indices: they are dropped,
+        as a daemon drops messages of a superseded mission revision.
+        """
+        self.problem = problem
+        self.vehicles = sorted(vehicles)
+        self.negotiators = {
+            vid: Negotiator(problem, vid, rng=(self.negotiators[vid].rng if vid in self.negotiators
+                                               else random.Random(f"{self.seed}/dsa/{vid}")), **self._options)
+            for vid in self.vehicles
+        }
+        self._late = {vid: [] for vid in self.vehicles}
 
     def _deliver(self, sent: Mapping[int, Proposal], to: int) -> list[Proposal]:
         inbox, self._late[to] = self._late[to], []
@@ -148,6 +174,10 @@ class CentralStrategy:
         self.max_expansions = max_expansions
         self.stats = NegotiationStats()
 
+    def reconfigure(self, problem: Problem, *, vehicles: frozenset[int], now: int) -> None:
+        """Plan on the new problem; the fleet is whoever the simulator passes to ``decide``."""
+        self.problem = problem
+
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:
         self.stats.epochs += 1
@@ -180,22 +210,40 @@ class SimResult:
         return [(t, k) for t, _, k in self.log]
 
 
-def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str = "event") -> SimResult:
-    """Fly the whole fleet for ``horizon`` steps under ``strategy``."""
+def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str = "event",
+             timeline: Timeline | None = None) -> SimResult:
+    """Fly the whole fleet for ``horizon`` steps under ``strategy``, applying ``timeline``'s revisions on time.
+
+    With a timeline the log's target numbers are the timeline's catalogue
+    indices (the same as the problem's when nothing is added or removed).
+    """
     if epoch not in ("event", "periodic"):
         raise ValueError(f"epoch must be 'event' or 'periodic', got {epoch!r}")
-    vids = sorted(problem.homes)
+    timeline = timeline or static_timeline(problem)
+    if timeline.base is not problem:
+        raise ValueError("the timeline was built for another problem")
+    revisions = {r.step: r for r in timeline.revisions}
+    vids = list(timeline.vehicles)
     fleet = {vid: _Vehicle(vid=vid, position=problem.homes[vid], fuel=problem.fuel.capacity,
-                           itinerary=Itinerary(vehicle=vid)) for vid in vids}
+                           itinerary=Itinerary(vehicle=vid)) for vid in sorted(problem.homes)}
     last_obs = [0] * problem.n
+    catalogue = [timeline.index[tid] for tid in problem.ids]  # problem index -> catalogue index
     log: list[tuple[int, int, int]] = []
-    traj = np.zeros((horizon + 1, len(vids), 2))
+    traj = np.full((horizon + 1, len(vids), 2), np.nan)  # NaN while a vehicle is not flying
     step_m = problem.v_step
     for t in range(horizon):
+        revision = revisions.get(t)
+        if revision is not None:
+            last_obs = _revise(problem, revision, fleet, last_obs, t)
+            problem = revision.problem
+            catalogue = [timeline.index[tid] for tid in problem.ids]
+            step_m = problem.v_step
+            strategy.reconfigure(problem, vehicles=frozenset(fleet), now=t)
         for i, vid in enumerate(vids):
-            traj[t, i] = fleet[vid].position
+            if vid in fleet:
+                traj[t, i] = fleet[vid].position
         free = any(not v.itinerary.committed for v in fleet.values())
-        if (epoch == "event" and free) or (epoch == "periodic" and t % problem.epoch_steps == 0):
+        if revision is not None or (epoch == "event" and free) or (epoch == "periodic" and t % problem.epoch_steps == 0):
             situations = {vid: _situation(v) for vid, v in fleet.items()}
             previous = {vid: v.itinerary for vid, v in fleet.items()}
             decided = strategy.decide(t, situations, previous, tuple(last_obs))
@@ -216,16 +264,52 @@ def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str =
                 v.at_target = head if not v.path else None
             if v.observing_until is not None and v.observing_until <= t + 1:
                 done = v.observing_until
-                log.append((done, v.vid, head))
+                log.append((done, v.vid, catalogue[head]))
                 last_obs[head] = done
                 v.observing_until = None
                 rest = v.itinerary.visits[1:]
                 v.itinerary = Itinerary(vehicle=v.vid, visits=rest, committed=False)
     for i, vid in enumerate(vids):
-        traj[horizon, i] = fleet[vid].position
+        if vid in fleet:
+            traj[horizon, i] = fleet[vid].position
     stats = getattr(strategy, "stats", NegotiationStats())
     return SimResult(strategy=strategy.name, horizon=horizon, log=tuple(log), trajectories=traj,
                      vehicles=tuple(vids), stats=stats)
+
+
+def _revise(old: Problem, revision: Revision, fleet: dict[int, _Vehicle], last_obs: Sequence[int],
+            now: int) -> list[int]:
+    """Carry the fleet over to ``revision``'s problem by target id; return the new last observations.
+
+    A lost vehicle leaves the fleet; a joining one starts free at its home. A
+    target added now counts as observed now (idleness 0). A vehicle committed
+    to a removed target becomes free; one inside a new no-fly zone is moved to
+    the nearest free point; a committed leg is re-routed and re-timed on a new map.
+    """
+    new = revision.problem
+    for vid in revision.lost:
+        del fleet[vid]
+    for vid in sorted(revision.joined):
+        fleet[vid] = _Vehicle(vid=vid, position=new.homes[vid], fuel=new.fuel.capacity, itinerary=Itinerary(vehicle=vid))
+    remap = {k: new.index.get(tid) for k, tid in enumerate(old.ids)}
+    new_map = new.geometry is not old.geometry
+    for v in fleet.values():
+        if new_map and hasattr(new.geometry, "nearest_free"):
+            v.position = new.geometry.nearest_free(v.position)
+        was = v.itinerary
+        head_kept = was.committed and bool(was.visits) and remap[was.visits[0].target] is not None
+        visits = tuple(replace(x, target=remap[x.target]) for x in was.visits if remap.get(x.target) is not None)
+        v.at_target = None if v.at_target is None else remap[v.at_target]
+        if was.committed and not head_kept:  # its target is gone: it is free, wherever it is
+            v.path, v.observing_until = [], None
+        elif head_kept and new_map and v.observing_until is None and v.path:
+            target = new.positions[visits[0].target]
+            v.path = list(new.geometry.path(v.position, target)[1:])
+            arrive = now + new.steps_for(new.geometry.distance(v.position, target))
+            visits = (replace(visits[0], arrive=arrive, done=arrive + new.t_obs), *visits[1:])
+        v.itinerary = Itinerary(vehicle=v.vid, visits=visits, committed=head_kept, utility=was.utility,
+                                exposure=was.exposure, flight_m=was.flight_m, span=was.span)
+    return [last_obs[old.index[tid]] if tid in old.index else now for tid in new.ids]
 
 
 def _situation(v: _Vehicle) -> VehicleSituation:

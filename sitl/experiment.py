@@ -7,16 +7,19 @@ over a spawn-safe process pool; each worker returns the per-run section 5.3
 metrics of every strategy and, when both planners ran, the summary of that
 run's instantaneous efficiency E_neg(t) (eq. 13). Results are put back in run
 order, so the same seed gives the same numbers whatever the worker count.
+
+Dynamic scenarios: a scenario name may carry event presets
+(``priority+lost``) and ``--events`` / ``--events-file`` add scheduled events
+(``sitl.events``); run ``i``'s events are resolved from seed ``seed + i``
+(``sitl.timeline``) and every strategy flies the same schedule. Several
+scenarios in one command are reported in one table, and the JSON then holds
+one entry per scenario.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import multiprocessing
-import os
-import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -27,9 +30,13 @@ from agentd.model.mission import Mission, PlannerConfig, Rank
 from agentd.model.problem import FreeSpace, Problem
 from sitl.baselines import GreedyStrategy, TspCycleStrategy
 from sitl.batch import CentralStrategy, DsaStrategy, Strategy, simulate
+from sitl.errors import ScenarioError
+from sitl.event_syntax import split_scenario
+from sitl.events import Event
 from sitl.progress import Progress
 from sitl.scenarios import clustered_mission, paper_mission, priority_mission
-from sitl.summary import PAPER, PAPER_EFFICIENCY, format_sweep, format_table, summarize_strategy
+from sitl.summary import PAPER, PAPER_EFFICIENCY, summarize_strategy
+from sitl.timeline import build_timeline
 
 SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission, "priority": priority_mission,
                                                   "clustered": clustered_mission}
@@ -49,8 +56,11 @@ class ExperimentConfig:
     epoch: str = "event"
     max_expansions: int = 48
     rank: str | None = None  # the planner's ranking (planner.rank); None: the scenario's own
+    events: tuple[Event, ...] = ()  # scheduled events, after the scenario name's presets
 
     def __post_init__(self) -> None:
+        if not all(isinstance(e, Event) for e in self.events):
+            raise ValueError("events must be sitl.events.Event instances")
         if not is_scenario(self.scenario):
             raise ValueError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
         if self.runs < 1 or self.horizon < 1 or self.max_expansions < 1:
@@ -91,8 +101,22 @@ def make_strategy(name: str, problem: Problem, seed: int, config: ExperimentConf
 
 
 def is_scenario(name: str) -> bool:
-    """A named scenario, or a mission template file (same targets every run, seeds vary the negotiation)."""
-    return name in SCENARIOS or name.endswith((".yaml", ".yml"))
+    """A named scenario or a mission template file (same targets every run), either with ``+preset``s."""
+    try:
+        base, _ = split_scenario(name)
+    except ScenarioError:
+        return False
+    return base in SCENARIOS or base.endswith((".yaml", ".yml"))
+
+
+def schedule(config: ExperimentConfig) -> tuple[Event, ...]:
+    """Every scheduled event of ``config``: its scenario's presets, then its own events."""
+    return split_scenario(config.scenario)[1] + config.events
+
+
+def label(config: ExperimentConfig) -> str:
+    """The scenario as the tables name it: the name with its presets, then any extra events."""
+    return config.scenario + "".join(f" {e.spec()}" for e in config.events)
 
 
 def scenario_problem(name: str, seed: int, rank: str | None = None) -> tuple[Mission, Problem]:
@@ -103,6 +127,7 @@ def scenario_problem(name: str, seed: int, rank: str | None = None) -> tuple[Mis
     from agentd.model.geometry import Geometry
     from agentd.model.template import load_mission
 
+    name = split_scenario(name)[0]
     named = name in SCENARIOS
     mission = SCENARIOS[name](seed) if named else load_mission(name)
     if rank is not None:
@@ -114,7 +139,12 @@ def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> R
     """Fly every strategy of ``config`` on run ``index``'s mission."""
     seed = config.seed + index
     mission, problem = scenario_problem(config.scenario, seed, config.rank)
-    models, horizon = problem.utility.models, config.horizon
+    horizon = config.horizon
+    try:
+        timeline = build_timeline(problem, schedule(config), seed=seed, horizon=horizon)
+    except ScenarioError as e:
+        raise ScenarioError(f"{label(config)}, seed {seed}: {e}") from None
+    models, spans = timeline.models, timeline.spans
     metrics: dict[str, dict[str, Any]] = {}
     seconds: dict[str, float] = {}
     stats: dict[str, dict[str, int]] = {}
@@ -123,13 +153,13 @@ def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> R
     for name in config.strategies:
         t0 = time.perf_counter()
         strategy = make_strategy(name, problem, seed, config)
-        result = simulate(problem, strategy, horizon, epoch=config.epoch)
+        result = simulate(problem, strategy, horizon, epoch=config.epoch, timeline=timeline)
         seconds[name] = time.perf_counter() - t0
         log = result.observations()
-        metrics[name] = run_metrics(models, mission.beta, log, horizon).as_dict()
+        metrics[name] = run_metrics(models, mission.beta, log, horizon, spans).as_dict()
         stats[name] = asdict(result.stats)
         if keep_trace or name in ("decentralized", "centralized"):
-            eci[name] = instantaneous_eci(models, log, horizon)
+            eci[name] = instantaneous_eci(models, log, horizon, spans)
         if keep_trace:
             traces[name] = {"trajectories": result.trajectories, "log": result.log, "vehicles": result.vehicles,
                             "eci": eci[name]}
@@ -140,7 +170,7 @@ def run_one(config: ExperimentConfig, index: int, keep_trace: bool = False) -> R
             eff = {"sum": float(e.sum()), "steps": int(e.size), "mean": float(e.mean()), "min": float(e.min())}
     trace = None
     if keep_trace:
-        scene = {"ids": problem.ids, "positions": problem.positions, "homes": problem.homes, "seed": seed,
+        scene = {"ids": timeline.ids, "positions": timeline.positions, "homes": timeline.homes, "seed": seed,
                  "horizon": horizon}
         trace = {"scene": scene, "strategies": traces}
     return RunOutcome(index=index, seed=seed, metrics=metrics, sim_seconds=seconds, stats=stats, efficiency=eff,
@@ -184,7 +214,9 @@ def summarize(config: ExperimentConfig, outcomes: list[RunOutcome], *, wall_s: f
     runs = [{"run": o.index, "seed": o.seed, "metrics": o.metrics, "efficiency": o.efficiency, "stats": o.stats,
              "sim_seconds": o.sim_seconds} for o in outcomes]
     return {
-        "config": {**asdict(config), "strategies": list(config.strategies)},
+        "config": {**asdict(config), "strategies": list(config.strategies),
+                   "events": [e.spec() for e in config.events], "label": label(config),
+                   "schedule": [e.spec() for e in schedule(config)]},
         "paper": {"table_5_1": PAPER, "efficiency": PAPER_EFFICIENCY},
         "ci": "Student-t 95% half-width, t(0.975, n-1) * s / sqrt(n)",
         "strategies": strategies,
@@ -204,108 +236,8 @@ def run_experiment(config: ExperimentConfig, *, workers: int = 1, trace_first: b
     return result, outcomes[0].trace
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl experiment", description="Reproduce a paper experiment in the batch simulator.")
-    p.add_argument("scenario", help=f"scenario name ({', '.join(SCENARIOS)}) or a mission template file (.yaml)")
-    p.add_argument("--runs", type=int, default=150, help="number of seeded runs (default 150)")
-    p.add_argument("--horizon", type=int, default=1000, help="steps per run (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of run 0; run i uses seed + i")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
-    p.add_argument("--strategies", default=",".join(STRATEGIES), help="comma-separated strategies to run")
-    p.add_argument("--out", default="out/experiment", help="directory for results.json and the plots")
-    p.add_argument("--json", dest="json_path", default=None, help="also write the JSON results here")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--epoch", choices=("event", "periodic"), default="event", help="when decisions are taken")
-    p.add_argument("--max-expansions", type=int, default=48, help="micro planner expansion budget")
-    p.add_argument("--rank", choices=RANKS, default=None,
-                   help="how the planner ranks itineraries, overriding the scenario's planner.rank "
-                        "(total: window utility, the paper's; rate: utility per step)")
-    p.add_argument("--horizon-sweep", default=None, metavar="H1,H2,...",
-                   help="repeat the summary at several horizons (use fewer --runs, e.g. 30)")
-    return p
-
-
-def _positive_ints(parser: argparse.ArgumentParser, text: str, option: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        parser.error(f"{option}: expected comma-separated integers, got {text!r}")
-    if not values or any(v < 1 for v in values):
-        parser.error(f"{option}: expected positive integers, got {text!r}")
-    return values
-
-
-def _config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> ExperimentConfig:
-    for option, value in (("--runs", args.runs), ("--horizon", args.horizon), ("--workers", args.workers),
-                          ("--max-expansions", args.max_expansions)):
-        if value < 1:
-            parser.error(f"{option} must be >= 1, got {value}")
-    strategies = tuple(s.strip() for s in args.strategies.split(",") if s.strip())
-    unknown = [s for s in strategies if s not in STRATEGIES]
-    if unknown or not strategies:
-        parser.error(f"--strategies: unknown {', '.join(unknown) or '(none given)'}; known: {', '.join(STRATEGIES)}")
-    return ExperimentConfig(scenario=args.scenario, runs=args.runs, horizon=args.horizon, seed=args.seed,
-                            strategies=tuple(dict.fromkeys(strategies)), epoch=args.epoch,
-                            max_expansions=args.max_expansions, rank=args.rank)
-
-
-def _write_json(data: dict, paths: list[Path]) -> None:
-    text = json.dumps(data, indent=1, allow_nan=False)
-    for path in paths:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(path)
-
-
 def main(argv: list[str] | None = None) -> int:
-    """``sitl experiment SCENARIO [options]``: 0 on success, 2 on a usage error."""
-    parser = _parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse's usage errors (2) and --help (0)
-        return int(exc.code or 0)
-    if not is_scenario(args.scenario):
-        print(f"sitl experiment: unknown scenario {args.scenario!r}; known scenarios: {', '.join(SCENARIOS)} "
-              "or a mission template file (.yaml)", file=sys.stderr)
-        return 2
-    if args.scenario not in SCENARIOS:
-        from agentd.errors import MissionError
-        from agentd.model.template import load_mission
+    """``sitl experiment SCENARIO... [options]`` (the command line lives in ``sitl.experiment_cli``)."""
+    from sitl.experiment_cli import main as cli_main
 
-        try:
-            load_mission(args.scenario)
-        except MissionError as e:
-            print(f"sitl experiment: {e}", file=sys.stderr)
-            return 2
-    try:
-        config = _config(parser, args)
-        sweep = _positive_ints(parser, args.horizon_sweep, "--horizon-sweep") if args.horizon_sweep else None
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    out = Path(args.out)
-    paths = [out / "results.json"] + ([Path(args.json_path)] if args.json_path else [])
-    if sweep:
-        entries = []
-        for horizon in sweep:
-            cfg = replace(config, horizon=horizon)
-            progress = Progress(cfg.runs, label=f"H={horizon}")
-            result, _ = run_experiment(cfg, workers=args.workers, progress=progress)
-            progress.close()
-            entries.append(result)
-        print(format_sweep(entries))
-        _write_json({"sweep": entries, "paper": entries[0]["paper"]}, paths)
-        print(f"\nwrote {', '.join(map(str, paths))}")
-        return 0
-    progress = Progress(config.runs, label="runs")
-    result, trace = run_experiment(config, workers=args.workers, trace_first=not args.no_plots, progress=progress)
-    progress.close()
-    print(format_table(result))
-    _write_json(result, paths)
-    written = list(map(str, paths))
-    if not args.no_plots and trace is not None:
-        from sitl.plots import save_all  # matplotlib only when plots are wanted
-
-        written += [str(p) for p in save_all(result, trace, out)]
-    print(f"\nwrote {', '.join(written)}")
-    return 0
+    return cli_main(argv)

@@ -89,10 +89,11 @@ def format_table(result: Mapping) -> str:
     rows = []
     for name, s in summaries.items():
         rows.append([name, *(_cell(s[m], fmt) for m, _, fmt in _COLUMNS), _cell(s["sim_seconds_per_run"]["mean"], ".3f")])
-    for name, p in (PAPER.items() if cfg["scenario"] == "paper-5.3" else ()):
+    paper = cfg["scenario"] == "paper-5.3" and not cfg.get("schedule")
+    for name, p in (PAPER.items() if paper else ()):
         rows.append([f"paper {name}", *(_cell(p[m], ".0f" if m in ("t_exp", "idle_worst") else fmt)
                                         for m, _, fmt in _COLUMNS), "—"])
-    lines = [f"scenario {cfg['scenario']}: {cfg['runs']} runs x {cfg['horizon']} steps, seeds {cfg['seed']}.."
+    lines = [f"scenario {cfg.get('label', cfg['scenario'])}: {cfg['runs']} runs x {cfg['horizon']} steps, seeds {cfg['seed']}.."
              f"{cfg['seed'] + cfg['runs'] - 1}, epoch={cfg['epoch']}, max_expansions={cfg['max_expansions']}"
              + (f", rank={cfg['rank']}" if cfg.get("rank") else ""),
              "mean ± Student-t 95% half-width over the runs", ""]
@@ -102,7 +103,6 @@ def format_table(result: Mapping) -> str:
             lines.append(f"note: {name} never observed some target in {s['uncovered_runs']} runs (left out of t_exp)")
     eff = result.get("efficiency")
     if eff:
-        paper = cfg["scenario"] == "paper-5.3"
         lines += ["", f"E_neg(t) = ECI_central / ECI_decentralized (eq. 13), over {eff['steps']} steps of "
                       f"{eff['runs']} runs: mean {eff['mean']:.4f}"
                       + (f" (paper {PAPER_EFFICIENCY['mean']:.4f})" if paper else "")
@@ -125,3 +125,32 @@ def format_sweep(sweep: Sequence[Mapping]) -> str:
                          _cell(s["eci_worst"], ".4f"), f"{eff['mean']:.4f}" if with_eff else "",
                          f"{eff['min']:.4f}" if with_eff else ""])
     return "\n".join(["horizon sweep (mean ± Student-t 95% half-width)", "", *_grid(header, rows, left=2)])
+
+
+def eci_ratios(summaries: Mapping[str, Mapping], baseline: str = "tsp-cycle") -> dict[str, float | None]:
+    """Each strategy's mean ECI over ``baseline``'s (None when the baseline did not run or is 0)."""
+    base = summaries.get(baseline, {}).get("eci_mean", {}).get("mean")
+    return {name: (s["eci_mean"]["mean"] / base if base and s["eci_mean"]["mean"] is not None else None)
+            for name, s in summaries.items()}
+
+
+def format_scenarios(results: Sequence[Mapping]) -> str:
+    """One table for several scenarios: a row group per scenario, the same columns, the ratio to the cycle."""
+    header = ["scenario", "planner", "runs", *(label for _, label, _ in _COLUMNS), "ECI / cycle", "sim s/run"]
+    rows = []
+    for result in results:
+        cfg, summaries = result["config"], result["strategies"]
+        ratios = eci_ratios(summaries)
+        for i, (name, s) in enumerate(summaries.items()):
+            rows.append([cfg.get("label", cfg["scenario"]) if i == 0 else "", name, str(cfg["runs"]),
+                         *(_cell(s[m], fmt) for m, _, fmt in _COLUMNS),
+                         f"{ratios[name]:.3f}" if ratios[name] is not None else "—",
+                         _cell(s["sim_seconds_per_run"]["mean"], ".3f")])
+    first = results[0]["config"]
+    lines = [f"{len(results)} scenarios, {first['horizon']} steps per run, seeds from {first['seed']}, "
+             f"epoch={first['epoch']}, max_expansions={first['max_expansions']}",
+             "mean ± Student-t 95% half-width over the runs; ECI / cycle: mean ECI over the TSP cycle's", ""]
+    lines += _grid(header, rows, left=2)
+    wall = sum(r["timing"]["wall_s"] for r in results)
+    lines.append(f"wall time {wall:.1f} s on {results[0]['timing']['workers']} worker(s)")
+    return "\n".join(lines)
