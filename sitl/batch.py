@@ -223,6 +223,8 @@ def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str =
     if timeline.base is not problem:
         raise ValueError("the timeline was built for another problem")
     revisions = {r.step: r for r in timeline.revisions}
+    if revisions and not callable(getattr(strategy, "reconfigure", None)):
+        raise TypeError(f"strategy {strategy.name!r} cannot fly scheduled events: it has no reconfigure()")
     vids = list(timeline.vehicles)
     fleet = {vid: _Vehicle(vid=vid, position=problem.homes[vid], fuel=problem.fuel.capacity,
                            itinerary=Itinerary(vehicle=vid)) for vid in sorted(problem.homes)}

@@ -22,7 +22,6 @@ import math
 import multiprocessing
 import time
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Any, Callable
 
 from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics

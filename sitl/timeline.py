@@ -14,7 +14,6 @@ whole run, which is what the metrics need (``agentd.model.metrics`` spans).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from itertools import groupby
 from typing import Sequence

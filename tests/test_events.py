@@ -229,6 +229,28 @@ def test_experiment_reports_several_scenarios_in_one_table(tmp_path: Path, capsy
     assert all(set(e["strategies"]) == {"tsp-cycle", "greedy"} for e in entries)
 
 
+def test_one_dynamic_scenario_keeps_the_single_table_without_the_paper_rows(tmp_path: Path, capsys) -> None:
+    assert main(["paper-5.3", "--events", "lost@0.3", "--runs", "1", "--horizon", "150", "--workers", "1",
+                 "--no-plots", "--strategies", "tsp-cycle", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "scenario paper-5.3 lost@0.3:" in out and "paper centralized" not in out
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["config"]["events"] == ["lost@0.3"] and data["runs"][0]["metrics"]["tsp-cycle"]["t_exp"] > 0
+
+
+def test_a_strategy_without_reconfigure_is_refused_when_events_are_scheduled() -> None:
+    class Frozen:
+        name = "frozen"
+
+        def decide(self, now, situations, previous, last_obs):
+            return {}
+
+    problem = Problem(paper_mission(0), FreeSpace())
+    timeline = build_timeline(problem, parse_events(["lost@0.5"]), seed=0, horizon=50)
+    with pytest.raises(TypeError, match="no reconfigure"):
+        simulate(problem, Frozen(), 50, timeline=timeline)
+
+
 @pytest.mark.parametrize("bad, message", [(["--events", "lost@2.0"], "fraction"),
                                           (["--events", "lost@0.3:9"], "vehicle 9 is not flying"),
                                           (["--events-file", "/nonexistent.yaml"], "cannot read"),
