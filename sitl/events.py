@@ -231,7 +231,10 @@ class RatesChanged(Event):
 
 @dataclass(frozen=True, kw_only=True)
 class PrioritiesSwapped(Event):
-    """The high-P_E targets become normal and as many (or ``count``) others, chosen by the seed, become high."""
+    """The P_E ranking is reversed (the high targets become normal, as many others, chosen by the seed, high).
+
+    When every target has the same P_E, ``count`` of them (default 15%) rise ten-fold instead.
+    """
 
     KIND: ClassVar[str] = "swap"
     count: int | None = None

@@ -234,22 +234,31 @@ class _Builder:
                 raise ScenarioError(f"{event.spec()}: vehicle {v.id}'s home would be inside the zone or cut off")
 
     def _swap(self, event: PrioritiesSwapped, step: int) -> None:
+        """Reverse the targets' P_E ranking: the i-th lowest takes the i-th highest value (ties broken by the seed).
+
+        With a few high targets among equal ones (``priority``) the high ones
+        become normal and as many normal ones, chosen by the seed, become
+        high. When every target is alike, ``count`` of them rise ten-fold.
+        """
         m = self.mission
-        rates = {t.id: t.p_e.at(step * m.step_s) for t in m.targets}
-        low = min(rates.values())
-        high = [tid for tid, r in rates.items() if r > low * (1 + 1e-9)]
-        if high:
-            high_rate, count = max(rates.values()), event.count or len(high)
-        elif low > 0:  # every target alike: raise a few of them ten-fold
-            high_rate, count = 10 * low, event.count or max(1, round(0.15 * len(rates)))
+        ids = [t.id for t in m.targets]
+        rates = [t.p_e.at(step * m.step_s) for t in m.targets]
+        tiebreak = self.rng.permutation(len(ids)).tolist()
+        if max(rates) > min(rates) * (1 + 1e-9):
+            if event.count is not None:
+                raise ScenarioError(f"{event.spec()}: a count only applies when every target has the same P_E")
+            order = sorted(range(len(ids)), key=lambda k: (rates[k], tiebreak[k]))
+            values = sorted(rates, reverse=True)
+            new = {ids[k]: values[i] for i, k in enumerate(order)}
+        elif rates[0] > 0:
+            count = event.count or max(1, round(0.15 * len(ids)))
+            if count > len(ids):
+                raise ScenarioError(f"{event.spec()}: cannot raise {count} of {len(ids)} targets")
+            raised = {ids[k] for k in sorted(range(len(ids)), key=lambda k: tiebreak[k])[:count]}
+            new = {tid: 10 * rates[0] for tid in raised}
         else:
             raise ScenarioError(f"{event.spec()}: every target has P_E 0; nothing to swap")
-        normal = [tid for tid in rates if tid not in high]
-        if count > len(normal):
-            raise ScenarioError(f"{event.spec()}: cannot raise {count} of {len(normal)} normal targets")
-        raised = {normal[i] for i in self.rng.choice(len(normal), size=count, replace=False).tolist()}
-        changed = {tid: self._set_rate(tid, step, low) for tid in high}
-        changed.update({tid: self._set_rate(tid, step, high_rate) for tid in raised})
+        changed = {tid: self._set_rate(tid, step, v) for tid, v in new.items() if v != rates[ids.index(tid)]}
         self.mission = replace(m, targets=tuple(changed.get(t.id, t) for t in m.targets))
 
 

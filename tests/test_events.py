@@ -192,6 +192,22 @@ def test_swapped_priorities_change_the_true_event_model_and_the_plan() -> None:
     assert m.gap_eci(250, 350) == pytest.approx(50 * 1e-3 + 50 * 1e-4)
 
 
+def test_a_swap_reverses_graded_priorities_and_raises_a_few_when_all_are_alike() -> None:
+    problem = Problem(paper_mission(8), FreeSpace())
+    tl = build_timeline(problem, parse_events(["pe@0.2:t1=0.001,t2=0.0005", "swap@0.5"]), seed=8, horizon=H)
+    before = {t.id: t.p_e.values[0] for t in tl.revisions[0].problem.mission.targets}
+    after = {t.id: t.p_e.values[0] for t in tl.revisions[1].problem.mission.targets}
+    assert sorted(before.values()) == sorted(after.values())  # the same values, the ranking reversed
+    assert after["t1"] == after["t2"] == PAPER_P_E
+    assert sorted(k for k, v in after.items() if v > PAPER_P_E) != ["t1", "t2"]
+    top = max(after, key=after.get)
+    assert after[top] == 0.001 and tl.models[tl.index[top]].p == pytest.approx((1e-4, 1e-3))
+    alike = build_timeline(problem, parse_events(["swap@0.5:4"]), seed=8, horizon=H).revisions[0].problem
+    assert sorted(t.p_e.values[0] for t in alike.mission.targets)[-5:] == [PAPER_P_E] + [10 * PAPER_P_E] * 4
+    with pytest.raises(ScenarioError, match="count only applies"):
+        build_timeline(Problem(priority_mission(8), FreeSpace()), parse_events(["swap@0.5:2"]), seed=8, horizon=H)
+
+
 def test_the_cycle_respaces_the_survivors_evenly_after_a_loss() -> None:
     horizon = 1500
     problem, tl, cycle, r = _run(paper_mission, 0, ["lost@0.2"], horizon=horizon)
