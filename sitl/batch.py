@@ -12,6 +12,12 @@ vehicle has no committed target (``epoch="event"``): that is when the
 commitment filter lets a negotiation change what any vehicle does.
 ``epoch="periodic"`` negotiates every ``epoch_s`` instead. Everything random
 comes from the seed, so a seed reproduces a run exactly.
+
+With a ``sitl.timeline.Timeline`` the mission changes at scheduled steps: the
+simulator carries its state over to the new problem by target id, drops lost
+vehicles, starts joining ones at home, calls ``strategy.reconfigure`` and
+takes a decision at that step; the log then numbers targets by the timeline's
+catalogue, so a target keeps one number for the whole run.
 """
 
 from __future__ import annotations
