@@ -66,6 +66,16 @@ class Timeline:
     vehicles: tuple[int, ...]  # every vehicle that flies at some point, sorted
     homes: dict[int, Point]
 
+    def __post_init__(self) -> None:
+        n = len(self.ids)
+        if not len(self.positions) == len(self.spans) == len(self.models) == n or len(set(self.ids)) != n:
+            raise ValueError("a timeline needs one distinct id, position, span and model per target")
+        if any(r is not None and r < a for a, r in self.spans):
+            raise ValueError("a target cannot be removed before it appears")
+        steps = [r.step for r in self.revisions]
+        if steps != sorted(set(steps)) or set(self.homes) != set(self.vehicles):
+            raise ValueError("revisions must be in strictly increasing steps, and every vehicle needs a home")
+
     @property
     def index(self) -> dict[str, int]:
         return {tid: k for k, tid in enumerate(self.ids)}
