@@ -275,3 +275,12 @@ def test_experiment_refuses_bad_events_with_exit_2_and_writes_nothing(bad, messa
     assert main(["priority", *bad, "--runs", "1", "--out", str(tmp_path / "out")]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_dynamic_experiment_numbers_do_not_depend_on_the_worker_count(tmp_path: Path) -> None:
+    common = ["priority+zone", "--events", "lost@0.5", "--runs", "2", "--horizon", "150", "--no-plots",
+              "--strategies", "decentralized,tsp-cycle"]
+    assert main([*common, "--workers", "1", "--out", str(tmp_path / "a")]) == 0
+    assert main([*common, "--workers", "2", "--out", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in "ab")
+    assert [r["metrics"] for r in a["runs"]] == [r["metrics"] for r in b["runs"]]
