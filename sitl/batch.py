@@ -206,15 +206,13 @@ class NegotiatorStrategy:
             self.negotiators[vid] = make_negotiator(self.kind, problem, vid, rng=random.Random(f"{self.seed}/{self.kind}/{vid}"),
                                                     max_expansions=self.max_expansions)
             self._late.setdefault(vid, [])
+        self._late = {vid: [] for vid in self.negotiators}  # in-flight proposals name the old target indices
         for neg in self.negotiators.values():
-            for gone in [v for v in neg.known if v not in vehicles]:
-                neg.known.pop(gone, None)
+            neg.known.clear()  # the same: the next exchange tells everyone's claims again, lost vehicles are gone
             if isinstance(neg, PatrolNegotiator):
                 neg.rebase(problem)
-                neg.known.clear()  # target indices may have changed: the next exchange tells all again
             else:
                 neg.problem = problem
-                neg.known.clear()
 
     def decide(self, now: int, situations: Mapping[int, VehicleSituation], previous: Mapping[int, Itinerary],
                last_obs: Sequence[int]) -> dict[int, Itinerary]:
@@ -222,11 +220,10 @@ class NegotiatorStrategy:
         epoch = self._epoch
         self._epoch += 1
         alive = frozenset(situations)
-        positions = {vid: s.position for vid, s in situations.items()}
         actions: dict[int, Send | Plan | Done] = {
             vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
                                              previous=previous.get(vid), last_obs=last_obs, alive=alive,
-                                             positions=positions)
+                                             peers=situations)
             for vid in sorted(situations)}
         outcome: dict[int, Itinerary] = {}
         while len(outcome) < len(actions):

@@ -37,7 +37,7 @@ def test_end_to_end_writes_the_table_json_and_plots(tmp_path: Path, capsys) -> N
     assert json.loads(extra.read_text()) == data
     assert set(data) >= {"config", "paper", "strategies", "efficiency", "runs", "timing", "ci"}
     assert data["config"]["runs"] == 3 and data["config"]["horizon"] == 200
-    assert list(data["strategies"]) == ["decentralized", "centralized", "tsp-cycle", "greedy"]
+    assert list(data["strategies"]) == ["patrol", "decentralized", "centralized", "tsp-cycle", "greedy"]
     for s in data["strategies"].values():
         for m in ("t_exp", "idle_worst", "eci_mean", "eci_worst", "utility_mean", "utility_worst"):
             assert s[m]["n"] == 3 and s[m]["mean"] is not None and s[m]["ci95"] >= 0

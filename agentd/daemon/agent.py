@@ -380,7 +380,7 @@ class Agent(Inbound, Catchup):
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), alive=b.alive_peers(), problem=b.problem, goal=b.goal, library=self.library,
-            deadline=deadline - self.config.margin_s, valid=self.valid, positions=self.peer_positions(),
+            deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
             gone=self.gone_peers())
 
     def gone_peers(self) -> frozenset[int]:
@@ -403,9 +403,20 @@ class Agent(Inbound, Catchup):
                 out.add(vid)
         return frozenset(out)
 
-    def peer_positions(self) -> dict[int, tuple[float, float]]:
-        """Where each peer last said it was (its state), for a patrol plan's starts."""
-        return {v: p.state.position for v, p in self.beliefs.peers.items() if p.state is not None}
+    def peer_situations(self) -> dict[int, VehicleSituation]:
+        """What the peers' last states and proposals say of them: where they are, what they are committed to."""
+        b = self.beliefs
+        if b.problem is None:
+            return {}
+        out = {}
+        for vid, peer in b.peers.items():
+            if peer.state is None:
+                continue
+            pos = peer.state.position
+            at = next((k for k, p in enumerate(b.problem.positions)
+                       if abs(p[0] - pos[0]) < 1.0 and abs(p[1] - pos[1]) < 1.0), None)
+            out[vid] = VehicleSituation(vehicle=vid, position=pos, fuel=peer.state.fuel, at_target=at)
+        return out
 
     def _set_itinerary(self, it: Itinerary | None) -> None:
         """Change the agreed itinerary, logging every change of commitment (tests and audits read them)."""

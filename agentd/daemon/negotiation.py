@@ -161,7 +161,7 @@ class NegotiationDriver:
     async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
                         deadline: float, valid: Callable[[Itinerary], bool],
-                        positions: dict[int, tuple[float, float]] | None = None,
+                        peers: dict[int, VehicleSituation] | None = None,
                         gone: frozenset[int] = frozenset()) -> Outcome:
         """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``."""
         loop = asyncio.get_running_loop()
@@ -174,7 +174,7 @@ class NegotiationDriver:
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
-                                       alive=alive, positions=positions)
+                                       alive=alive, peers=peers)
         exchanges = self.negotiator.exchanges
         while True:
             if isinstance(action, Send):

@@ -21,7 +21,7 @@ one exchange per epoch over a shared patrol plan; the default).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Protocol, Sequence
+from typing import Iterable, Mapping, Protocol, Sequence
 
 from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.planning.micro import PlanRequest
@@ -78,8 +78,13 @@ class Negotiator(Protocol):
     def round(self) -> int: ...
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
-              last_obs: Sequence[int]) -> Action:
-        """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send."""
+              last_obs: Sequence[int], alive: frozenset[int] | None = None,
+              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
+        """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send.
+
+        ``alive``: the peers taking part; ``peers``: what is known of their
+        situations (the patrol negotiator plans from them; the DSA ignores it).
+        """
         ...
 
     def on_proposals(self, received: Iterable[Proposal], *, alive: frozenset[int] | None = None) -> Action:

@@ -28,7 +28,6 @@ import random
 from typing import Iterable, Mapping, Sequence
 
 from agentd.errors import PlanningError
-from agentd.model.mission import Point
 from agentd.model.problem import Problem
 from agentd.negotiation.base import Action, Done, Outcome, Plan, Proposal, Send
 from agentd.planning.conflicts import check_strategic_collisions, commitment_filter, resolve
@@ -111,7 +110,7 @@ class DsaNegotiator:
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
               last_obs: Sequence[int], alive: frozenset[int] | None = None,
-              positions: Mapping[int, Point] | None = None) -> Action:
+              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
         """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send."""
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")

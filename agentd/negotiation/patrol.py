@@ -36,7 +36,6 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 from agentd.errors import PlanningError
-from agentd.model.mission import Point
 from agentd.model.problem import Problem
 from agentd.negotiation.base import Action, Done, Outcome, Proposal, Send
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
@@ -55,6 +54,7 @@ class PlanInputs:
     key: tuple[object, ...]
     now: int
     starts: Mapping[int, Start]
+    last_obs: tuple[int, ...] = ()  # each target's last observation (shared by the fleet)
 
 
 Builder = Callable[[Problem, PlanInputs], PatrolPlan]
@@ -62,7 +62,7 @@ Builder = Callable[[Problem, PlanInputs], PatrolPlan]
 
 def build(problem: Problem, inputs: PlanInputs) -> PatrolPlan:
     """Build the plan for ``inputs`` (what the batch simulator calls inline and the daemon off its loop)."""
-    return plan_patrol(problem, inputs.starts, inputs.now)
+    return plan_patrol(problem, inputs.starts, inputs.now, last_obs=inputs.last_obs or None)
 
 
 class PatrolNegotiator:
@@ -109,30 +109,29 @@ class PatrolNegotiator:
         rates = tuple(m.p_at(now) for m in self.problem.utility.models)
         return (tuple(members), rates)
 
-    def _start(self, vid: int, now: int, situation: VehicleSituation | None,
-               positions: Mapping[int, Point]) -> Start:
+    def _start(self, vid: int, now: int, view: VehicleSituation | None) -> Start:
+        """Where ``vid`` starts a plan made at ``now``, from what every member knows alike of it."""
         pb = self.problem
-        if situation is not None:
-            if situation.committed is not None:
-                return Start(vehicle=vid, ready=situation.committed.done, at=situation.committed.target)
-            if situation.at_target is not None:
-                return Start(vehicle=vid, ready=now, at=situation.at_target)
-            return Start(vehicle=vid, ready=now, steps_to=tuple(pb.legs_from(situation.position)[1]))
-        it = self.known.get(vid)
-        if it is not None and it.committed and it.visits:
-            head = it.visits[0]
-            return Start(vehicle=vid, ready=max(now, head.done), at=head.target)
-        where = positions.get(vid, pb.homes[vid])
+        committed = view.committed if view is not None else None
+        if committed is None:  # what it announced last, if its view did not say
+            it = self.known.get(vid)
+            if it is not None and it.committed and it.visits:
+                committed = it.visits[0]
+        if committed is not None:
+            return Start(vehicle=vid, ready=max(now, committed.done), at=committed.target)
+        if view is not None and view.at_target is not None:
+            return Start(vehicle=vid, ready=now, at=view.at_target)
+        where = view.position if view is not None else pb.homes[vid]
         return Start(vehicle=vid, ready=now, steps_to=tuple(pb.legs_from(where)[1]))
 
     def _refresh_plan(self, epoch: int, now: int, situation: VehicleSituation, alive: frozenset[int],
-                      positions: Mapping[int, Point]) -> None:
+                      views: Mapping[int, VehicleSituation], last_obs: Sequence[int]) -> None:
         members = sorted({self.vehicle} | {v for v in alive if v in self.problem.homes})
         key = self._key(members, now)
         if key == self.plan_key or epoch % self.align:
             return
-        starts = {v: self._start(v, now, situation if v == self.vehicle else None, positions) for v in members}
-        inputs = PlanInputs(key=key, now=now, starts=starts)
+        starts = {v: self._start(v, now, situation if v == self.vehicle else views.get(v)) for v in members}
+        inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=tuple(last_obs))
         if self.builder is None:
             self.wanted = inputs
             return
@@ -156,14 +155,18 @@ class PatrolNegotiator:
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
               last_obs: Sequence[int], alive: frozenset[int] | None = None,
-              positions: Mapping[int, Point] | None = None) -> Action:
-        """Announce my committed visit and my next scheduled one for ``epoch`` at step ``now``."""
+              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
+        """Announce my committed visit and my next scheduled one for ``epoch`` at step ``now``.
+
+        ``peers``: what this vehicle knows of each peer's situation (position,
+        committed visit, target it sits on), the starts of a new plan.
+        """
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
         self.state = State.AWAIT_PROPOSALS
         self._epoch, self._now, self._situation = epoch, now, situation
         members = alive if alive is not None else frozenset(self.problem.homes)
-        self._refresh_plan(epoch, now, situation, members, positions or {})
+        self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
         visits: list[Visit] = [situation.committed] if situation.committed is not None else []
         if self._next is not None:
@@ -175,7 +178,7 @@ class PatrolNegotiator:
     def _upcoming(self, now: int, situation: VehicleSituation) -> tuple[int, int, int] | None:
         if self.plan is None:
             return None
-        start = self._start(self.vehicle, now, situation, {})
+        start = self._start(self.vehicle, now, situation)
         nxt = next_visit(self.problem, self.plan, start, after=self._pos, slack=self.slack)
         if nxt is not None and self._pos is not None:
             slot = self.plan.slot(self.vehicle)
@@ -237,7 +240,7 @@ class PatrolNegotiator:
             return Done(Outcome(itinerary=kept, complete=complete, replans=0, collisions=0))
         j, k, done = self._next
         pb = self.problem
-        start = self._start(self.vehicle, self._now, sit, {})
+        start = self._start(self.vehicle, self._now, sit)
         travel = 0 if start.at == k else (pb.leg_steps[start.at][k] if start.at is not None else start.steps_to[k])
         if self._now < done - pb.t_obs - travel:  # early for my slot: hold here
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))

@@ -227,9 +227,9 @@ def _join(problem: Problem, route: Sequence[int], phase: Sequence[int], cycle: i
     return best
 
 
-def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], now: int,
+def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], since: Sequence[int],
                rates: Sequence[tuple[float, bool]]) -> tuple[float, int]:
-    """ECI the group's targets accrue until their first visit once every vehicle heads for its slot, and the latest first visit."""
+    """ECI the group's targets accrue until their first visit (each since its last observation), and the latest first visit."""
     first: dict[int, int] = {}
     for s, v in enumerate(g.vehicles):
         j0, t0 = _join(problem, g.route, g.phase, g.cycle, g.origin, g.offset(s), starts[v])
@@ -237,13 +237,18 @@ def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], now: int
             t = t0 + (g.phase[j] - g.phase[j0]) % g.cycle
             if t < first.get(k, t + 1):
                 first[k] = t
-    cost = sum(_area(*rates[k], t - now) for k, t in first.items())
+    cost = sum(_area(*rates[k], t - since[k]) for k, t in first.items())
     return cost, max(first.values())
 
 
 def plan_patrol(problem: Problem, starts: Mapping[int, Start], now: int,
-                targets: Sequence[int] | None = None) -> PatrolPlan:
-    """The whole fleet's patrol from the vehicles' ``starts`` (deterministic: same inputs, same plan)."""
+                targets: Sequence[int] | None = None, last_obs: Sequence[int] | None = None) -> PatrolPlan:
+    """The whole fleet's patrol from the vehicles' ``starts`` (deterministic: same inputs, same plan).
+
+    ``last_obs`` (each target's last observation step, shared by the fleet)
+    lets the slots be placed so that the longest-neglected targets come first.
+    """
+    since = list(last_obs) if last_obs is not None else [now] * problem.n
     vids = sorted(starts)
     routes, counts, predicted = structure(problem, range(problem.n) if targets is None else targets, len(vids), now)
     rates = eci_rate(problem, now)
@@ -276,7 +281,7 @@ def plan_patrol(problem: Problem, starts: Mapping[int, Start], now: int,
             order = tuple(vs[(i + r) % n] for i in range(n))
             for origin in tries:
                 g = Group(route=tuple(route), phase=tuple(phase), cycle=cycle, vehicles=order, origin=origin)
-                total = _transient(problem, g, starts, now, rates)
+                total = _transient(problem, g, starts, since, rates)
                 if best_group is None or (total, origin) < best_group[:2]:
                     best_group = (total, origin, g)
         assert best_group is not None
