@@ -28,7 +28,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import GeoPoint, enu_to_geo, to_e7
+from agentd.geo import GeoPoint, enu_to_geo, to_e7
 from sitl.testing import MavClient, SitlProcess, decode
 
 OUT = Path(__file__).resolve().parent / "results" / "sitl_fleet.json"

@@ -20,9 +20,9 @@ _EXPORTS = {
     "MissionItem": "sitl.mission_item",
     "MissionProtocol": "sitl.mission_protocol",
     "Timing": "sitl.mission_protocol",
-    "GeoPoint": "sitl.geo",
-    "enu_to_geo": "sitl.geo",
-    "geo_to_enu": "sitl.geo",
+    "GeoPoint": "agentd.geo",
+    "enu_to_geo": "agentd.geo",
+    "geo_to_enu": "agentd.geo",
     "run_vehicle": "sitl.udp",
     "VehicleLink": "sitl.udp",
 }

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import from_e7
+from agentd.geo import from_e7
 
 #: Frames whose x/y are latitude/longitude.
 GLOBAL_FRAMES = frozenset({

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from agentd.geo import GeoPoint, enu_to_geo
 from sitl import vehicle_commands, vehicle_params
-from sitl.geo import GeoPoint, enu_to_geo
 from sitl.mission_protocol import MESSAGE_TYPES as MISSION_MESSAGES
 from sitl.mission_protocol import MissionProtocol, Timing
 from sitl.px4_modes import FlightMode, decode_custom

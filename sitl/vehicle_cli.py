@@ -11,7 +11,7 @@ import time
 
 from agentd.clock import FleetClock
 from agentd.errors import MissionError
-from sitl.geo import GeoPoint
+from agentd.geo import GeoPoint
 from sitl.px4_modes import FlightMode
 from sitl.udp import run_vehicle
 from sitl.vehicle import Faults, Vehicle, VehicleConfig

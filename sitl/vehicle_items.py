@@ -18,7 +18,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import Origin, geo_to_enu
+from agentd.geo import Origin, geo_to_enu
 from sitl.mission_item import GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem
 from sitl.vehicle_flight import NavItem, NavKind
 

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import to_e7
+from agentd.geo import to_e7
 from sitl.px4_modes import encode
 from sitl.vehicle_flight import Landed
 

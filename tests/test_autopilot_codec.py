@@ -16,8 +16,8 @@ from agentd.autopilot.link import Endpoint, default_url, parse_url
 from agentd.autopilot.mission_client import MissionResult, SendAck, SendCount, SendRequest, SendRequestList
 from agentd.autopilot.modes import Flavour, Intent, flavour_of, intent_mode_names, mode_name, px4_custom_mode, set_mode_params
 from agentd.autopilot.telemetry import Telemetry, update
+from agentd.geo import geo_to_enu
 from agentd.model.mission import GeoOrigin
-from sitl.geo import geo_to_enu
 
 ORIGIN = GeoOrigin(lat=47.397742, lon=8.545594, alt=488.0)
 VEHICLE = Codec(source_system=3, source_component=1)

@@ -24,8 +24,8 @@ from pathlib import Path
 import pytest
 from shapely.geometry import LineString, Polygon
 
+from agentd.geo import enu_to_geo, geo_to_enu
 from agentd.security import generate_keypair
-from sitl.geo import enu_to_geo, geo_to_enu
 from agentd.model.template import load_mission
 from sitl.fleet import Fleet, query_status
 from sitl.testing import MavClient, wait_until

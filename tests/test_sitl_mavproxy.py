@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import GeoPoint, enu_to_geo
+from agentd.geo import GeoPoint, enu_to_geo
 from sitl.testing import MavClient, SitlProcess
 
 ORIGIN = GeoPoint(lat=40.85, lon=14.27, alt=0.0)

@@ -11,7 +11,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import GeoPoint, enu_to_geo, to_e7
+from agentd.geo import GeoPoint, enu_to_geo, to_e7
 from sitl.testing import MavClient, SitlProcess, encode
 
 C = mavlink

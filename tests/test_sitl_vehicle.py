@@ -8,8 +8,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from agentd.geo import enu_to_geo, to_e7
 from agentd.model.mission import GeoOrigin
-from sitl.geo import enu_to_geo, to_e7
 from sitl.px4_modes import FlightMode
 from sitl.testing import encode, wire
 from sitl.vehicle import Faults, Vehicle, VehicleConfig

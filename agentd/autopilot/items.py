@@ -17,8 +17,8 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 
+from agentd.geo import enu_to_geo, to_e7
 from agentd.model.mission import GeoOrigin
-from sitl.geo import enu_to_geo, to_e7
 
 Point = tuple[float, float]
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from agentd.autopilot.modes import MAV_MODE_FLAG_SAFETY_ARMED, flavour_of, mode_name
+from agentd.geo import geo_to_enu
 from agentd.model.mission import GeoOrigin
-from sitl.geo import geo_to_enu
 
 GPS_FIX_3D = 3
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE: ON_GROUND, IN_AIR, TAKEOFF, LANDING

@@ -5,7 +5,9 @@ angle of latitude, one metre east a constant angle of longitude scaled by the
 cosine of the origin's latitude. Over the few kilometres of a surveillance
 area the error is far below a metre at 10 km and grows with the square of the
 distance, which is why the origin must be near the area (the mission template
-anchors it there). Pure functions; the daemon reuses them.
+anchors it there). Pure functions with no dependency beyond the standard
+library: the daemon's autopilot adapter and the ``sitl`` vehicle both import
+them from here, so the onboard package never depends on the simulator.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ class Origin(Protocol):
 class GeoPoint:
     """A WGS-84 position (degrees, metres AMSL); interchangeable with ``agentd.model.mission.GeoOrigin``.
 
-    Kept here so that a ``sitl`` process need not import the planning model (numpy, shapely).
+    Kept apart from the model so that a ``sitl`` vehicle need not import it (numpy, shapely).
     """
 
     lat: float

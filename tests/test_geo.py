@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from agentd.geo import EARTH_RADIUS_M, enu_to_geo, from_e7, geo_to_enu, to_e7
 from agentd.model.mission import GeoOrigin
-from sitl.geo import EARTH_RADIUS_M, enu_to_geo, from_e7, geo_to_enu, to_e7
 
 NAPLES = GeoOrigin(lat=40.85, lon=14.27)
 
