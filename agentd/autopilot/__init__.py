@@ -3,6 +3,7 @@
 from agentd.autopilot.autopilot import Autopilot, companion_system_id
 from agentd.autopilot.codec import MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_COMPUTER, Codec
 from agentd.autopilot.command_client import Cmd, CommandResult, CommandTransaction
+from agentd.autopilot.dialects import DIALECTS, Dialect, dialect_for
 from agentd.autopilot.errors import AutopilotError, CommandError, LinkError, MissionTransferError, TransitionError
 from agentd.autopilot.items import MissionItem, itinerary_to_items, mission_difference, waypoint_seqs
 from agentd.autopilot.link import Endpoint, UdpLink, default_url, parse_url
@@ -18,6 +19,8 @@ __all__ = [
     "CommandError",
     "CommandResult",
     "CommandTransaction",
+    "DIALECTS",
+    "Dialect",
     "Endpoint",
     "Flavour",
     "Intent",
@@ -34,6 +37,7 @@ __all__ = [
     "UdpLink",
     "companion_system_id",
     "default_url",
+    "dialect_for",
     "itinerary_to_items",
     "mission_difference",
     "parse_url",

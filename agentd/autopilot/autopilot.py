@@ -7,9 +7,10 @@ feed the active ``MissionUpload``/``MissionDownload``; COMMAND_ACKs feed their
 says, and sleeps until the vehicle answers or the machine's deadline passes.
 
 Only standard common-dialect messages and commands are used, so the same code
-flies the ``sitl`` stand-in, PX4 or ArduPilot. Where the two autopilots differ
-(custom modes, item 0 being home on ArduPilot, what starting a mission takes)
-the convention is chosen from the vehicle's HEARTBEAT.autopilot field.
+flies the ``sitl`` stand-in, PX4 or ArduPilot. Where autopilots differ (custom
+modes, item 0 being home on ArduPilot, what starting a mission takes) the
+vehicle's ``Dialect`` decides; it is chosen from HEARTBEAT.autopilot when the
+vehicle is found (``dialects/``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from agentd.autopilot import inbound, procedures
 from agentd.autopilot.codec import MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_COMPUTER, Codec, action_to_message
 from agentd.autopilot.command_client import Cmd, CommandTransaction
+from agentd.autopilot.dialects import Dialect
 from agentd.autopilot.errors import AutopilotError, CommandError, MissionTransferError
 from agentd.autopilot.inbound import MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER
 from agentd.autopilot.items import MissionItem, mission_difference
@@ -81,7 +83,7 @@ class Autopilot:
         self.command_timeout = command_timeout
         self.command_retries = command_retries
         self.telemetry = Telemetry()
-        self.flavour: Flavour | None = None
+        self.dialect: Dialect | None = None  # the vehicle's conventions, from its HEARTBEAT
         self.vehicle_type: int | None = None
         self.uploaded: tuple[MissionItem, ...] | None = None  # what the vehicle holds, as we numbered it
         self.last_statustext: tuple[float, str] = (-math.inf, "")  # (receive time, text) of the latest STATUSTEXT
@@ -106,9 +108,14 @@ class Autopilot:
     # -- properties -----------------------------------------------------------------------
 
     @property
+    def flavour(self) -> Flavour | None:
+        """Which autopilot convention the vehicle follows (None until its first HEARTBEAT)."""
+        return Flavour(self.dialect.name) if self.dialect is not None else None
+
+    @property
     def seq_offset(self) -> int:
         """How far the vehicle's item numbers are from ours (1 on ArduPilot, where item 0 is home)."""
-        return 1 if self.flavour is Flavour.ARDUPILOT else 0
+        return self.dialect.seq_offset if self.dialect is not None else 0
 
     @property
     def link_ok(self) -> bool:
@@ -163,9 +170,8 @@ class Autopilot:
             raise AutopilotError(f"no HEARTBEAT from {who} component {self.target_component} "
                                  f"within {timeout:g} s on {self.endpoint}") from None
         self.send(self._heartbeat)  # introduce ourselves now rather than at the next beat
-        log.info("autopilot.connected system=%s flavour=%s", self.target_system, self.flavour)
-        if self.flavour is Flavour.ARDUPILOT:
-            procedures.request_streams(self)
+        log.info("autopilot.connected system=%s dialect=%s", self.target_system, procedures.dialect(self).name)
+        procedures.request_streams(self)
 
     async def close(self) -> None:
         """Stop the heartbeat, abandon pending operations (they raise AutopilotError) and close the socket."""
@@ -286,10 +292,7 @@ class Autopilot:
     async def hold(self) -> None:
         """Stop and loiter where the vehicle is (resume with ``start_mission``)."""
         self._require_connected()
-        if self.flavour is Flavour.GENERIC:
-            await self.command(Cmd.MAV_CMD_DO_PAUSE_CONTINUE, 0)
-        else:
-            await procedures.set_mode(self, Intent.HOLD)
+        await procedures.hold(self)
 
     async def return_to_launch(self) -> None:
         """Fly home (MAV_CMD_NAV_RETURN_TO_LAUNCH; the RTL mode if that command is unsupported)."""

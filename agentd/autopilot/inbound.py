@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 from agentd.autopilot.codec import item_from_message
 from agentd.autopilot.link import Address
 from agentd.autopilot.mission_client import MissionUpload
-from agentd.autopilot.modes import flavour_of
+from agentd.autopilot.dialects import dialect_for
 from agentd.autopilot.telemetry import update
 
 if TYPE_CHECKING:
@@ -57,7 +57,7 @@ def _handle(ap: Autopilot, msg: Any, addr: Address) -> None:
         return  # addressed to someone else on the same vehicle link
     kind = msg.get_type()
     if is_vehicle_heartbeat(ap, msg):
-        ap.flavour, ap.vehicle_type = flavour_of(msg.autopilot), msg.type
+        ap.dialect, ap.vehicle_type = dialect_for(msg.autopilot), msg.type  # followed if the vehicle reflashes
         if ap._link is not None:
             ap._link.set_peer(addr)
         ap._connected.set()

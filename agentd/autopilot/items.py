@@ -7,7 +7,7 @@ items compare equal with ``==`` and nothing carries a NaN placeholder.
 
 Sequence numbers start at 0 with the first real item (the PX4 convention: no
 home position in item 0). The ArduPilot convention (item 0 is home) is handled
-by the ``Autopilot`` when it talks to an ArduPilot vehicle; callers never see it.
+by the vehicle's dialect (``dialects/ardupilot.py``); callers never see it.
 """
 
 from __future__ import annotations

@@ -1,15 +1,10 @@
-"""Multi-step flight procedures over an ``Autopilot``, where PX4 and ArduPilot differ.
+"""Multi-step flight procedures over an ``Autopilot``, the same for every autopilot.
 
-- Starting a mission. PX4 (and the ``sitl`` stand-in): arm, take off if on the
-  ground, MAV_CMD_MISSION_START (falling back to the AUTO.MISSION mode if the
-  command is unsupported). ArduPilot: GUIDED mode to arm, arm, take off if on
-  the ground, AUTO mode, MAV_CMD_MISSION_START.
-- Take-off altitude: MAV_CMD_NAV_TAKEOFF param7 is above mean sea level for PX4
-  and the MAVLink spec, above home for ArduPilot. A vehicle that answers the
-  take-off with MAV_RESULT_UNSUPPORTED is assumed to climb on its own when the
-  mission starts.
-- Item numbering: ArduPilot keeps home in item 0, so our item i is its item i+1;
-  uploads get a placeholder home first (ArduPilot overwrites it with the real one).
+Where an autopilot does a step its own way (which mode to arm in, what starts
+the mission, the take-off altitude's datum, the item numbering, the streams to
+ask for), the procedure asks the vehicle's ``Dialect`` (``dialects/``); no
+autopilot is named here. A vehicle that answers the take-off with
+MAV_RESULT_UNSUPPORTED is assumed to climb on its own when the mission starts.
 """
 
 from __future__ import annotations
@@ -22,8 +17,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.autopilot.command_client import Cmd, CommandResult
 from agentd.autopilot.errors import AutopilotError, CommandError
+from agentd.autopilot.dialects import GENERIC, Dialect, Intent
 from agentd.autopilot.items import MAV_CMD_NAV_WAYPOINT, MissionItem
-from agentd.autopilot.modes import Flavour, Intent, set_mode_params
 from agentd.autopilot.telemetry import Telemetry
 
 if TYPE_CHECKING:
@@ -31,10 +26,12 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("agentd.autopilot")
 
-MAV_FRAME_GLOBAL = 0
 _UNSUPPORTED = CommandResult.MAV_RESULT_UNSUPPORTED
-# Telemetry ArduPilot streams only when asked: (message id, rate in Hz).
-_ARDUPILOT_STREAMS = ((33, 5.0), (1, 1.0), (24, 1.0), (42, 1.0), (245, 1.0))  # GLOBAL_POSITION_INT, SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, EXTENDED_SYS_STATE
+
+
+def dialect(ap: Autopilot) -> Dialect:
+    """The vehicle's dialect (the generic one until its first HEARTBEAT)."""
+    return ap.dialect or GENERIC
 
 
 def to_vehicle_numbering(ap: Autopilot, items: Sequence[MissionItem]) -> list[MissionItem]:
@@ -42,24 +39,21 @@ def to_vehicle_numbering(ap: Autopilot, items: Sequence[MissionItem]) -> list[Mi
     for i, item in enumerate(items):
         if item.seq != i:
             raise ValueError(f"items must be numbered 0..n-1: item {i} has seq {item.seq}")
-    if ap.flavour is not Flavour.ARDUPILOT:
-        return list(items)
-    home = MissionItem(seq=0, frame=MAV_FRAME_GLOBAL, command=MAV_CMD_NAV_WAYPOINT,
-                       x=round(ap.origin.lat * 1e7), y=round(ap.origin.lon * 1e7), z=ap.origin.alt)
-    return [home] + [it.with_seq(i + 1) for i, it in enumerate(items)]
+    return dialect(ap).to_vehicle_numbering(items, ap.origin)
 
 
 def from_vehicle_numbering(ap: Autopilot, items: Sequence[MissionItem]) -> list[MissionItem]:
-    """The vehicle's items in our numbering (ArduPilot's home item dropped)."""
-    if ap.flavour is not Flavour.ARDUPILOT:
-        return list(items)
-    return [it.with_seq(i) for i, it in enumerate(items[1:])]
+    """The vehicle's items in our numbering (e.g. ArduPilot's home item dropped)."""
+    return dialect(ap).from_vehicle_numbering(items)
 
 
 def request_streams(ap: Autopilot) -> None:
-    """Ask for the telemetry we use (fire and forget: a NACK only means it streams anyway or never will)."""
+    """Ask for the telemetry the dialect says the vehicle does not stream by itself.
+
+    Fire and forget: a NACK only means it streams anyway or never will.
+    """
     assert ap.target_system is not None
-    for msg_id, hz in _ARDUPILOT_STREAMS:
+    for msg_id, hz in dialect(ap).streams:
         ap.send(mavlink.MAVLink_command_long_message(ap.target_system, ap.target_component,
                                                      Cmd.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                      msg_id, 1e6 / hz, 0, 0, 0, 0, 0))
@@ -67,10 +61,10 @@ def request_streams(ap: Autopilot) -> None:
 
 async def set_mode(ap: Autopilot, intent: Intent) -> None:
     """MAV_CMD_DO_SET_MODE with the autopilot's own number for ``intent``."""
-    flavour = ap.flavour or Flavour.GENERIC
-    params = set_mode_params(flavour, ap.vehicle_type or 0, intent)
+    d = dialect(ap)
+    params = d.set_mode_params(ap.vehicle_type or 0, intent)
     if params is None:
-        raise AutopilotError(f"a {flavour.value} autopilot has no custom mode for {intent.value}")
+        raise AutopilotError(f"a {d.name} autopilot has no custom mode for {intent.value}")
     await ap.command(Cmd.MAV_CMD_DO_SET_MODE, *params)
 
 
@@ -79,8 +73,7 @@ async def command_or_mode(ap: Autopilot, intent: Intent, command: int, *params: 
     try:
         await ap.command(command, *params)
     except CommandError as exc:
-        if exc.result != _UNSUPPORTED or set_mode_params(ap.flavour or Flavour.GENERIC, ap.vehicle_type or 0,
-                                                         intent) is None:
+        if exc.result != _UNSUPPORTED or dialect(ap).set_mode_params(ap.vehicle_type or 0, intent) is None:
             raise
         log.info("autopilot.command_unsupported command=%d fallback=mode:%s", command, intent.value)
         await set_mode(ap, intent)
@@ -110,11 +103,8 @@ async def takeoff(ap: Autopilot) -> None:
     """MAV_CMD_NAV_TAKEOFF to the mission altitude, then wait until the vehicle is off the ground."""
     alt = takeoff_altitude(ap)
     t = ap.telemetry
-    if ap.flavour is Flavour.ARDUPILOT:
-        param7 = alt
-    else:
-        home_amsl = t.alt_amsl - t.alt if t.alt_amsl is not None and t.alt is not None else ap.origin.alt
-        param7 = home_amsl + alt
+    home_amsl = t.alt_amsl - t.alt if t.alt_amsl is not None and t.alt is not None else ap.origin.alt
+    param7 = dialect(ap).takeoff_param7(alt, home_amsl)
     try:
         await ap.command(Cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, None, None, None, param7)
     except CommandError as exc:
@@ -126,16 +116,16 @@ async def takeoff(ap: Autopilot) -> None:
 
 
 async def start_mission(ap: Autopilot, first: int) -> None:
-    """Arm, take off if needed and run the mission from our item ``first``; see the module docstring."""
-    ardupilot = ap.flavour is Flavour.ARDUPILOT
+    """Arm, take off if needed and run the mission from our item ``first``, the dialect's way."""
+    d = dialect(ap)
     if not ap.telemetry.armed:
-        if ardupilot:
-            await set_mode(ap, Intent.GUIDED)
+        if d.arm_mode is not None:
+            await set_mode(ap, d.arm_mode)
         await ap.command(Cmd.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     if on_ground(ap.telemetry):
         await takeoff(ap)
-    if ardupilot:
-        await set_mode(ap, Intent.MISSION)
+    if d.start_mode is not None:
+        await set_mode(ap, d.start_mode)
     count = len(ap.uploaded) if ap.uploaded is not None else ap.telemetry.mission_count
     last = count - 1 + ap.seq_offset if count else 0
     try:
@@ -143,11 +133,20 @@ async def start_mission(ap: Autopilot, first: int) -> None:
     except CommandError as exc:
         if exc.result != _UNSUPPORTED:
             raise
-        if ap.flavour is Flavour.PX4:
-            await set_mode(ap, Intent.MISSION)
-        elif not ardupilot:  # ArduPilot already flies it in AUTO; a generic one has no other way
+        if d.start_fallback is not None:
+            await set_mode(ap, d.start_fallback)
+        elif d.start_mode is None:  # in its start mode it already flies the mission; otherwise no other way
             raise
     log.info("mission.started first=%d system=%s", first, ap.target_system)
+
+
+async def hold(ap: Autopilot) -> None:
+    """The dialect's hold mode, or MAV_CMD_DO_PAUSE_CONTINUE where it has none."""
+    d = dialect(ap)
+    if d.hold_mode is None:
+        await ap.command(Cmd.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    else:
+        await set_mode(ap, d.hold_mode)
 
 
 async def set_current(ap: Autopilot, seq: int) -> None:

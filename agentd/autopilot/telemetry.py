@@ -18,7 +18,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from agentd.autopilot.modes import MAV_MODE_FLAG_SAFETY_ARMED, flavour_of, mode_name
+from agentd.autopilot.dialects import dialect_for
+from agentd.autopilot.dialects.base import MAV_MODE_FLAG_SAFETY_ARMED
 from agentd.geo import geo_to_enu
 from agentd.model.mission import GeoOrigin
 
@@ -74,10 +75,9 @@ def update(
     """``t`` with what ``msg`` (a decoded pymavlink message from the autopilot) tells."""
     kind = msg.get_type()
     if kind == "HEARTBEAT":
-        flavour = flavour_of(msg.autopilot)
         return replace(
             t,
-            mode=mode_name(flavour, msg.type, msg.base_mode, msg.custom_mode),
+            mode=dialect_for(msg.autopilot).mode_name(msg.type, msg.base_mode, msg.custom_mode),
             armed=bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
             last_heartbeat=now,
         )
