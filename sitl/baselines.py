@@ -2,7 +2,7 @@
 
 Theory of operation. Both implement ``sitl.batch.Strategy`` and plan nothing:
 they show where DSA stands between a simple heuristic and a near-optimal cyclic
-patrol (DESIGN.md, "How good the paper's planners are").
+patrol (docs/MODEL.md, "The reference experiment").
 
 - ``TspCycleStrategy`` builds once one good closed tour of every target
   (nearest neighbour from every start, then 2-opt and Or-opt to convergence;

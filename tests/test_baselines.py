@@ -102,7 +102,7 @@ def test_tsp_vehicles_start_on_distinct_targets_and_cycle_the_tour() -> None:
 
 @pytest.mark.parametrize("seed", [0, 1, 4])
 def test_tsp_cycle_steady_state_is_near_the_design_figure(seed: int) -> None:
-    """DESIGN.md: evenly spaced cyclic patrol ≈ 21.5 steps mean idleness, mean ECI ≈ 0.043 (152-long tour).
+    """An evenly spaced cyclic patrol: ≈ 21.5 steps mean idleness, mean ECI ≈ 0.043 on a 152-step tour (docs/MODEL.md).
 
     Our legs take whole steps, so the cycle is ≈ 10 steps longer than the
     continuous one: the band allows for it and for the instance's own tour.

@@ -21,7 +21,7 @@ import random
 from typing import Any, Awaitable, Callable
 
 from agentd import wire
-from agentd.autopilot import Autopilot
+from agentd.autopilot import MAV_CMD_NAV_WAYPOINT, Autopilot
 from agentd.clock import FleetClock
 from agentd.daemon.beliefs import Beliefs, install_mission, revise
 from agentd.daemon.catchup import Catchup
@@ -311,7 +311,7 @@ class Agent(Inbound, Catchup):
         return list(self.inbox.latest.values())
 
     def valid(self, it: Itinerary) -> bool:
-        """The itinerary still satisfies the constraints: every target reachable, fuel enough to get home."""
+        """The itinerary still satisfies the zone constraints: every target it visits lies in free space (no fuel check)."""
         b = self.beliefs
         if b.geometry is None or b.problem is None:
             return False
@@ -465,7 +465,7 @@ class Agent(Inbound, Catchup):
             "epoch": b.epoch,
             "committed": self._committed_id(it),
             "itinerary": [[ids[v.target], v.done * (b.mission.step_s if b.mission else 1.0)] for v in (it.visits if it else ())],
-            "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == 16] if leg else [],
+            "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == MAV_CMD_NAV_WAYPOINT] if leg else [],
             "mavlink_target": leg.target if leg else None,
             "peers_alive": sorted(b.alive_peers()),
             "failures": sorted(b.failures),
