@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import sys
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -20,7 +19,7 @@ from agentd.errors import MissionError
 from agentd.transport.base import TransportError
 from gcs import messages, operations
 from gcs.config import DEFAULT_FLEET, DEFAULT_TIMEOUT_S, GcsConfig
-from gcs.errors import GcsFailure, UsageError
+from gcs.errors import GcsError, UsageError, as_gcs_error
 from gcs.link import Opener
 
 HELP = """\
@@ -187,14 +186,6 @@ def _parse(argv: list[str]) -> argparse.Namespace | int:
         return e.code if isinstance(e.code, int) else 2
 
 
-def _failed(command: str, e: Exception) -> int:
-    if isinstance(e, (UsageError, MissionError)):
-        print(f"gcs {command}: error: {e}", file=sys.stderr)
-        return 2
-    print(f"gcs {command}: failed: {e}", file=sys.stderr)
-    return 1
-
-
 async def run(argv: list[str], *, opener: Opener | None = None, out: TextIO | None = None) -> int:
     """Parse and run ``argv`` on the running loop (tests pass an in-memory ``opener``)."""
     args = _parse(argv)
@@ -215,5 +206,5 @@ def main(argv: list[str]) -> int:
 async def _guarded(args: argparse.Namespace, *, opener: Opener | None = None, out: TextIO | None = None) -> int:
     try:
         return await execute(args, opener=opener, out=out)
-    except (UsageError, MissionError, GcsFailure, TransportError) as e:
-        return _failed(args.command, e)
+    except (GcsError, MissionError, TransportError) as e:
+        return as_gcs_error(e).show(args.command)

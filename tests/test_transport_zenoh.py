@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from agentd.testing import until
 from agentd.transport import Keys, TransportError
 from agentd.transport.zenoh_transport import ZenohTransport, config_value, make_config
 
@@ -32,16 +33,6 @@ async def mesh(n: int) -> list[ZenohTransport]:
                                             connect=[f"tcp/127.0.0.1:{p}" for p in ports[:i]]))
     await until(lambda: all(len(t.peers()) == n - 1 for t in ts), 5.0)
     return ts
-
-
-async def until(cond, timeout: float) -> float:
-    """Wait for ``cond()``; return the seconds it took, fail after ``timeout``."""
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout:
-            raise AssertionError(f"condition not met within {timeout} s")
-        await asyncio.sleep(0.01)
-    return time.monotonic() - t0
 
 
 async def propagated(src: ZenohTransport, dst: ZenohTransport) -> None:

@@ -18,6 +18,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from agentd.testing import until
 from agentd.transport import Keys
 from agentd.transport.acl import fleet_acl
 from agentd.transport.zenoh_transport import ZenohTransport, make_config
@@ -76,15 +77,6 @@ async def tls_peer(certs: Path, name: str, port: int, connect: list[int], acl: P
     return await ZenohTransport.open(cfg)
 
 
-async def until(cond, timeout: float) -> bool:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout:
-            return False
-        await asyncio.sleep(0.02)
-    return True
-
-
 async def spoof_attempts(v1: ZenohTransport, v2: ZenohTransport, gcs: ZenohTransport) -> dict[str, object]:
     """Vehicle 2 publishes, serves and holds tokens as itself and as vehicle 1; what does vehicle 1 see?"""
     got: list[tuple[str, bytes]] = []
@@ -130,7 +122,7 @@ def test_acl_keeps_each_vehicle_to_its_own_keys(pki, with_acl):
         v2 = await tls_peer(pki / "fleet", "vehicle-2", p2, [p1], acl)
         gcs = await tls_peer(pki / "fleet", "gcs", free_port(), [p1], acl)
         try:
-            assert await until(lambda: len(v1.peers()) == 2, 5.0), "mTLS peers did not connect"
+            await until(lambda: len(v1.peers()) == 2, 5.0, what="mTLS peers connected")
             return await spoof_attempts(v1, v2, gcs)
         finally:
             for t in (gcs, v2, v1):
@@ -161,7 +153,7 @@ def test_a_certificate_from_another_ca_cannot_join(pki):
         got = []
         v1.subscribe("uav/demo/**", lambda k, p: got.append(k))
         try:
-            joined = await until(lambda: v1.peers() or intruder.peers(), 1.5)
+            joined = await until(lambda: v1.peers() or intruder.peers(), 1.5, fail=False) is not None
             await intruder.publish(K.state(1), b"x")
             await asyncio.sleep(0.2)
             return joined, got
@@ -184,7 +176,7 @@ def test_openssl_recipe_makes_working_certificates(tmp_path):
         v1 = await tls_peer(tmp_path, "vehicle-1", p1, [], None)
         v2 = await tls_peer(tmp_path, "vehicle-2", p2, [p1], None)
         try:
-            return await until(lambda: v1.peers() and v2.peers(), 5.0)
+            return await until(lambda: v1.peers() and v2.peers(), 5.0, what="peers connected") >= 0
         finally:
             await v1.close()
             await v2.close()

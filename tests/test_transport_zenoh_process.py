@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+from agentd.testing import until
 from agentd.transport import Keys
 from agentd.transport.zenoh_transport import ZenohTransport
 
@@ -39,15 +40,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-async def until(cond, timeout: float) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout:
-            raise AssertionError(f"condition not met within {timeout} s")
-        await asyncio.sleep(0.01)
-    return time.monotonic() - t0
 
 
 def test_two_peer_processes():
