@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml tests/requirements-mavproxy.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[gcs,sim,test]'  # every extra: the vehicle's core, the GCS, the simulator, the tests
 	$(BIN)/python -m pip install -q --no-deps -r tests/requirements-mavproxy.txt  # a real GCS for the sitl tests
 	@command -v spin >/dev/null 2>&1 || { echo "installing the SPIN model checker (Debian package spin)"; \
 	  (apt-get update -qq && apt-get install -y -qq spin) >/dev/null || echo "warning: could not install spin"; }

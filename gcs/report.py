@@ -234,7 +234,11 @@ def with_added_zones(mission: Mission, zones: Sequence[NoFlyZone | Threat]) -> M
 
 def write_report(report: Report, out: Path) -> list[Path]:
     """Write report.json, report.md, map.png and idleness.png into ``out``; GcsFailure if it can not."""
-    from gcs import plots  # matplotlib is slow to import: only when files are written
+    try:
+        from gcs import plots  # matplotlib is slow to import: only when files are written
+    except ModuleNotFoundError as e:  # a vehicle-only install: the plots are the [gcs] extra
+        raise GcsFailure(f"the report's plots need {e.name}, which is not installed: "
+                         "pip install 'uav-fleet-planner[gcs]'") from None
 
     try:
         out.mkdir(parents=True, exist_ok=True)
