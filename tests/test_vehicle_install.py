@@ -17,16 +17,13 @@ import shlex
 import signal
 import socket
 import subprocess
-import sys
 import tomllib
-from importlib import metadata
 from pathlib import Path
 
 import pytest
-from packaging.requirements import Requirement
-from packaging.utils import canonicalize_name
 
 from agentd.security import generate_keypair
+from agentd.testing import VehicleEnvironment, vehicle_distributions, vehicle_environment
 from sitl.testing import SitlProcess, wait_until
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,70 +31,18 @@ PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 UNIT = ROOT / "deploy" / "systemd" / "agentd@.service"
 MISSION = ROOT / "deploy" / "missions" / "example.yaml"
 NOT_ON_A_VEHICLE = {"matplotlib", "pytest", "hypothesis"}
-
-# Run inside the vehicle's interpreter: put the two directories on the path, then act.
-BOOT = r"""
-import importlib, json, pkgutil, sys
-project, site, what, *args = sys.argv[1:]
-sys.path[:0] = [project, site]
-if what == "imports":
-    import agentd
-    names = [m.name for m in pkgutil.walk_packages(agentd.__path__, "agentd.")]
-    for name in names:
-        importlib.import_module(name)
-    absent = []
-    for other in ("matplotlib", "gcs", "sitl", "pytest"):
-        try:
-            importlib.import_module(other)
-        except ModuleNotFoundError:
-            absent.append(other)
-    print(json.dumps({"imported": names, "absent": absent, "loaded": sorted(sys.modules)}))
-else:  # run a console script the way its entry point says
-    module, _, func = what.partition(":")
-    sys.argv = [args[0], *args[1:]]
-    sys.exit(getattr(importlib.import_module(module), func)())
-"""
-
-
-def vehicle_distributions() -> dict[str, metadata.Distribution]:
-    """The installed distributions the project's core dependencies need, transitively, by canonical name."""
-    found: dict[str, metadata.Distribution] = {}
-    todo = [Requirement(r) for r in PYPROJECT["project"]["dependencies"]]
-    while todo:
-        req = todo.pop()
-        name = canonicalize_name(req.name)
-        if name in found or (req.marker is not None and not req.marker.evaluate({"extra": ""})):
-            continue
-        dist = metadata.distribution(req.name)
-        found[name] = dist
-        todo.extend(Requirement(r) for r in dist.requires or ())
-    return found
+ABSENT = {"matplotlib", "gcs", "sitl", "pytest"}  # must not be importable on the vehicle
+AGENTD = PYPROJECT["project"]["scripts"]["agentd"]  # the console script's entry point
 
 
 @pytest.fixture(scope="module")
-def vehicle(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(project dir holding only agentd, site dir holding only the vehicle's distributions)."""
-    base = tmp_path_factory.mktemp("vehicle")
-    project, site = base / "project", base / "site"
-    project.mkdir()
-    site.mkdir()
-    (project / "agentd").symlink_to(ROOT / "agentd", target_is_directory=True)
-    for dist in vehicle_distributions().values():
-        assert dist.files is not None, f"{dist.metadata['Name']} has no RECORD: cannot tell its files"
-        for top in {f.parts[0] for f in dist.files if f.parts[0] != ".."}:
-            if not (site / top).exists():
-                (site / top).symlink_to(Path(dist.locate_file(top)))
-    return project, site
-
-
-def in_vehicle(vehicle: tuple[Path, Path], what: str, *args: str) -> list[str]:
-    """argv of the vehicle's interpreter doing ``what`` (an entry point, or "imports")."""
-    project, site = vehicle
-    return [sys.executable, "-I", "-S", "-c", BOOT, str(project), str(site), what, *args]
+def vehicle(tmp_path_factory: pytest.TempPathFactory) -> VehicleEnvironment:
+    """An interpreter with only agentd and the vehicle's distributions."""
+    return vehicle_environment(ROOT, tmp_path_factory.mktemp("vehicle"))
 
 
 def test_the_vehicle_dependencies_hold_no_plotting_and_make_installs_every_extra() -> None:
-    names = set(vehicle_distributions())
+    names = set(vehicle_distributions(ROOT / "pyproject.toml"))
     assert {"eclipse-zenoh", "pymavlink", "cryptography"} <= names
     assert not names & NOT_ON_A_VEHICLE, names & NOT_ON_A_VEHICLE
     extras = PYPROJECT["project"]["optional-dependencies"]
@@ -106,16 +51,15 @@ def test_the_vehicle_dependencies_hold_no_plotting_and_make_installs_every_extra
     assert installed is not None and set(installed.group(1).split(",")) == set(extras)
 
 
-def test_agentd_help_and_every_module_with_only_the_vehicle_dependencies(vehicle: tuple[Path, Path]) -> None:
-    r = subprocess.run(in_vehicle(vehicle, PYPROJECT["project"]["scripts"]["agentd"], "agentd", "--help"),
-                       capture_output=True, text=True, timeout=60)
+def test_agentd_help_and_every_module_with_only_the_vehicle_dependencies(vehicle: VehicleEnvironment) -> None:
+    r = subprocess.run(vehicle.argv(AGENTD, "agentd", "--help"), capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("usage: agentd") and "--state-dir" in r.stdout and "--zenoh-config" in r.stdout
-    r = subprocess.run(in_vehicle(vehicle, "imports"), capture_output=True, text=True, timeout=120)
+    r = subprocess.run(vehicle.argv("imports", *sorted(ABSENT)), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr  # a module importing something the vehicle lacks fails here
     seen = json.loads(r.stdout)
     assert "agentd.daemon.agent" in seen["imported"] and "agentd.autopilot.dialects.ardupilot" in seen["imported"]
-    assert set(seen["absent"]) == {"matplotlib", "gcs", "sitl", "pytest"}  # the environment really lacks them
+    assert set(seen["absent"]) == ABSENT  # the environment really lacks them
     assert "zenoh" in seen["loaded"] and "pymavlink" in seen["loaded"]
 
 
@@ -149,7 +93,7 @@ def unit_exec_start() -> list[str]:
 
 @pytest.mark.fleet
 def test_the_systemd_unit_starts_a_daemon_that_flies_a_sitl_and_stops_cleanly(
-        vehicle: tuple[Path, Path], tmp_path: Path) -> None:
+        vehicle: VehicleEnvironment, tmp_path: Path) -> None:
     etc, state = tmp_path / "etc", tmp_path / "var-lib-agentd-1"
     _, public = generate_keypair(tmp_path / "gcs-keys", "gcs")
     (etc / "trusted-keys").mkdir(parents=True)
@@ -171,7 +115,7 @@ def test_the_systemd_unit_starts_a_daemon_that_flies_a_sitl_and_stops_cleanly(
                             .replace("/etc/agentd", str(etc)))
         log = tmp_path / "agentd.log"
         with open(log, "wb") as err:
-            proc = subprocess.Popen(in_vehicle(vehicle, PYPROJECT["project"]["scripts"]["agentd"], "agentd", *argv),
+            proc = subprocess.Popen(vehicle.argv(AGENTD, "agentd", *argv),
                                     stdout=subprocess.DEVNULL, stderr=err)
 
         def events() -> list[str]:
