@@ -14,9 +14,9 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from agentd.autopilot.codec import item_from_message
+from agentd.autopilot.dialects import dialect_for
 from agentd.autopilot.link import Address
 from agentd.autopilot.mission_client import MissionUpload
-from agentd.autopilot.dialects import dialect_for
 from agentd.autopilot.telemetry import update
 
 if TYPE_CHECKING:

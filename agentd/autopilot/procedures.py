@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.autopilot.command_client import Cmd, CommandResult
-from agentd.autopilot.errors import AutopilotError, CommandError
 from agentd.autopilot.dialects import GENERIC, Dialect, Intent
+from agentd.autopilot.errors import AutopilotError, CommandError
 from agentd.autopilot.items import MAV_CMD_NAV_WAYPOINT, MissionItem
 from agentd.autopilot.telemetry import Telemetry
 
