@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import shutil
 import signal
 import socket
 import subprocess
@@ -89,6 +90,17 @@ def unit_exec_start() -> list[str]:
     assert service["KillSignal"] == ["SIGTERM"] and unit["Install"]["WantedBy"] == ["multi-user.target"]
     (exec_start,) = service["ExecStart"]
     return shlex.split(exec_start)
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_systemd_accepts_the_unit(tmp_path: Path) -> None:
+    """systemd's own checker: every key known, every value valid; only the binary is absent on a dev machine."""
+    unit = tmp_path / "agentd@1.service"
+    unit.write_text(UNIT.read_text())
+    r = subprocess.run(["systemd-analyze", "verify", "--man=no", str(unit)], capture_output=True, text=True, timeout=60)
+    complaints = [line for line in (r.stdout + r.stderr).splitlines()
+                  if line.strip() and "/opt/agentd/bin/agentd is not executable" not in line]
+    assert not complaints, "\n".join(complaints)
 
 
 @pytest.mark.fleet
