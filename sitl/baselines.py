@@ -2,7 +2,8 @@
 
 Theory of operation. Both implement ``sitl.batch.Strategy`` and plan nothing:
 they show where DSA stands between a simple heuristic and a near-optimal cyclic
-patrol, the looping waypoint mission (DO_JUMP) PX4 and ArduPilot users fly.
+patrol (docs/MODEL.md, "The reference experiment"): the looping waypoint mission (DO_JUMP)
+PX4 and ArduPilot users fly.
 
 - ``TspCycleStrategy`` builds once one good closed tour of every target
   (nearest neighbour from every start, then 2-opt and Or-opt to convergence;
