@@ -78,6 +78,12 @@ else:  # "module:function": a console script, run the way its entry point says
 """
 
 
+# Distributions that declare more than they need to run what agentd calls: PyVRP declares matplotlib and tqdm
+# for its plotting and progress helpers, never imported by a solve. A vehicle installs it with
+# `pip install --no-deps pyvrp vrplib` (docs/DEPLOY.md); the vehicle test proves the daemon runs so.
+RUNTIME_REQUIRES = {"pyvrp": ("numpy", "vrplib")}
+
+
 def vehicle_distributions(pyproject: Path, extras: tuple[str, ...] = ()) -> dict[str, metadata.Distribution]:
     """The installed distributions the project's core dependencies (plus ``extras``) need, transitively."""
     from packaging.requirements import Requirement  # the [test] extra: not on a vehicle
@@ -94,7 +100,8 @@ def vehicle_distributions(pyproject: Path, extras: tuple[str, ...] = ()) -> dict
             continue
         dist = metadata.distribution(req.name)
         found[name] = dist
-        todo.extend(Requirement(r) for r in dist.requires or ())
+        needs = RUNTIME_REQUIRES.get(name)
+        todo.extend(Requirement(r) for r in (needs if needs is not None else dist.requires or ()))
     return found
 
 

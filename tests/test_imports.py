@@ -22,10 +22,6 @@ IMPURE = (
     "agentd.daemon", "agentd.transport", "agentd.autopilot", "agentd.store", "agentd.clock", "agentd.cli",
 )
 
-#: Known cycle, owned by the negotiation/planning restructuring (issue 13, item 2): planning/central.py
-#: uses negotiation/conflicts.py while negotiation/ uses planning/. Remove this entry once the direction
-#: is one way; the test then guards it.
-KNOWN_CYCLES = {frozenset({"agentd.planning", "agentd.negotiation"})}
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -143,21 +139,8 @@ def test_no_cycle_between_top_level_packages():
 
 
 def test_no_cycle_between_agentd_parts():
-    parts = collapse(GRAPH, agentd_part)
-    for pair in KNOWN_CYCLES:
-        a, b = sorted(pair)
-        parts.get(a, set()).discard(b)
-        parts.get(b, set()).discard(a)
-    cycle = find_cycle(parts)
+    cycle = find_cycle(collapse(GRAPH, agentd_part))
     assert cycle is None, " -> ".join(cycle or [])
-
-
-def test_the_known_cycle_is_still_there_or_the_entry_goes():
-    """Once the planning/negotiation direction is one way, KNOWN_CYCLES must be emptied so the test above guards it."""
-    parts = collapse(GRAPH, agentd_part)
-    for pair in KNOWN_CYCLES:
-        a, b = sorted(pair)
-        assert b in parts.get(a, set()) and a in parts.get(b, set()), f"{a} <-> {b} is gone: drop it from KNOWN_CYCLES"
 
 
 def test_the_pure_core_imports_no_io():
