@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml tests/requirements-mavproxy.txt
 	  (apt-get update -qq && apt-get install -y -qq spin) >/dev/null || echo "warning: could not install spin"; }
 	@command -v gcc >/dev/null 2>&1 || { echo "installing gcc (SPIN preprocesses with it and compiles its verifier)"; \
 	  (apt-get update -qq && apt-get install -y -qq gcc) >/dev/null || echo "warning: could not install gcc"; }
+	@{ command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; } || { echo "installing Debian's chromium and chromium-driver (the gcs serve browser test)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver) >/dev/null || echo "warning: could not install chromium"; }
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -18,7 +18,7 @@ from typing import Any, TextIO
 
 from agentd.errors import MissionError
 from agentd.transport.base import TransportError
-from gcs import messages, operations
+from gcs import messages, operations, serve_cli
 from gcs.config import DEFAULT_FLEET, DEFAULT_TIMEOUT_S, GcsConfig
 from gcs.errors import GcsFailure, UsageError
 from gcs.link import Opener
@@ -35,6 +35,7 @@ Examples:
   gcs nfz remove --id crane --key keys/gcs.key
   gcs rtl --vehicle 2 --key keys/gcs.key
   gcs report --mission deploy/missions/example.yaml --state-dir state/vehicle-1 --out out/report
+  gcs serve --key keys/gcs.key --connect tcp/127.0.0.1:7501     # live map on http://127.0.0.1:8080/
 See docs/GCS.md for every command.
 """
 SIMPLE_COMMANDS = {"rtl": "return to launch", "hold": "hold position", "resume": "resume the mission after hold/rtl"}
@@ -128,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a no-fly zone added during the flight, to draw on the map (repeatable)")
     p.add_argument("--add-threat", nargs=3, action="append", default=[], metavar=("ID", "POLYGON", "PENALTY"),
                    help="a threat added during the flight, to draw on the map (repeatable)")
+
+    serve_cli.add_parser(add)
     return parser
 
 
@@ -165,6 +168,8 @@ async def execute(args: argparse.Namespace, *, opener: Opener | None = None, out
         return await operations.status(config, as_json=args.json, opener=opener, out=out)
     if c == "watch":
         return await operations.watch(config, interval=args.interval, duration=args.duration, opener=opener, out=out)
+    if c == "serve":
+        return await serve_cli.serve(config, args, opener=opener, out=out)
     target = messages.parse_vehicle(args.vehicle)
     if c in ("nfz", "threat") and args.action == "remove":
         kind, cmd_args = f"{c}_remove", messages.zone_id_args(args.id, source=f"{c} remove")
@@ -209,7 +214,7 @@ def main(argv: list[str]) -> int:
     try:
         return asyncio.run(_guarded(args))
     except KeyboardInterrupt:  # Ctrl-C ends a watch normally; anything else was interrupted
-        return 0 if args.command == "watch" else 130
+        return 0 if args.command in ("watch", "serve") else 130
 
 
 async def _guarded(args: argparse.Namespace, *, opener: Opener | None = None, out: TextIO | None = None) -> int:

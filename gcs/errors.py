@@ -22,3 +22,7 @@ class UsageError(AgentError):
 
 class GcsFailure(AgentError):
     """The command ran but failed (the network, the fleet or the file system said no)."""
+
+
+class ActionRefused(AgentError):
+    """An operator action from the ``gcs serve`` page was refused before anything was signed or sent."""

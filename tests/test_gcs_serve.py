@@ -1,0 +1,263 @@
+"""gcs serve without a fleet: the live view (pure), the page's actions, and the server over the in-memory hub.
+
+The server tests run the real aiohttp server on 127.0.0.1 (an ephemeral port)
+with the in-memory transport and fake vehicles that verify every signature, so
+what is checked is what a browser would see and what a vehicle would receive.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import io
+import json
+import re
+from pathlib import Path
+
+import aiohttp
+import pytest
+
+from agentd import wire
+from agentd.model.template import load_mission
+from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys
+from agentd.testing import MemoryHub
+from agentd.transport.keys import Keys
+from gcs import actions, commands
+from gcs.errors import ActionRefused
+from gcs.link import Link
+from gcs.live import LOST_AFTER_S, FleetView
+from gcs.serve import run_server
+from gcs.serve_cli import ServeOptions
+from gcs.config import GcsConfig
+from gcs.testing import FakeVehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "deploy" / "missions" / "example.yaml"
+MISSION = load_mission(EXAMPLE)
+K = Keys("demo")
+TOKEN = "0123456789abcdef-token"
+
+
+def sync(fn):  # type: ignore[no-untyped-def]
+    """Run an async test on a fresh event loop (the suite has no asyncio plugin)."""
+    @functools.wraps(fn)
+    def run(*args, **kwargs):  # type: ignore[no-untyped-def]
+        return asyncio.run(fn(*args, **kwargs))
+    return run
+
+
+def state(vid: int, x: float, y: float, t: float = 10.0) -> wire.VehicleState:
+    return wire.VehicleState(vehicle=vid, t=t, position=(x, y), alt=60.0, fuel=90.0, mode="AUTO.MISSION",
+                             intention="planning", committed="gate", epoch=5, revision=1, constraints="")
+
+
+# ---------------------------------------------------------------- the view
+
+
+def test_frame_shows_vehicles_with_heading_trail_and_lost_after_silence() -> None:
+    view = FleetView(MISSION)
+    view.on_state(state(1, 0.0, 0.0), wall=100.0)
+    view.on_state(state(1, 0.0, 10.0), wall=100.5)  # flying north
+    view.on_state(state(2, 50.0, 50.0), wall=100.5)
+    f = view.frame(wall=100.6)
+    v1, v2 = f["vehicles"]
+    assert (v1["id"], v1["position"], v1["heading"], v1["lost"]) == (1, [0.0, 10.0], 0.0, False)
+    assert v1["trail"] == [[0.0, 0.0], [0.0, 10.0]]
+    assert v2["lost"] is False
+    later = view.frame(wall=100.5 + LOST_AFTER_S + 0.1)
+    assert [v["lost"] for v in later["vehicles"]] == [True, True]  # silent vehicles are kept, shown lost
+    view.on_state(state(2, 51.0, 50.0), wall=102.5)
+    view.on_alive(1, False)
+    assert [(v["id"], v["lost"]) for v in view.frame(wall=102.6)["vehicles"]] == [(1, True), (2, False)]
+
+
+def test_observation_drops_idleness_and_eci_of_that_target_only() -> None:
+    view = FleetView(MISSION)
+    view.on_state(state(1, 0.0, 0.0, t=100.0), wall=1.0)
+    before = {t["id"]: t for t in view.frame(wall=1.0)["targets"]}
+    assert before["gate"]["idleness"] == 100.0 and before["gate"]["known"] is False
+    view.on_observation(wire.Observation(vehicle=1, target="gate", t=95.0, seq=0))
+    after = {t["id"]: t for t in view.frame(wall=1.0)["targets"]}
+    assert after["gate"]["idleness"] == 5.0 and after["gate"]["known"] is True
+    assert after["gate"]["eci"] < before["gate"]["eci"]
+    assert after["depot"] == before["depot"]
+    view.on_observation(wire.Observation(vehicle=1, target="nowhere", t=95.0, seq=1))
+    assert view.counters["dropped"] == 1
+
+
+def test_status_fields_are_read_defensively() -> None:
+    view = FleetView(MISSION)
+    view.on_status(3, {"mode": 7, "fuel": "lots", "counters": {"deadline_misses": 2, "rounds_timed_out": "x"},
+                       "constraints": "not a list", "mavlink_mission": [[408500000, 142700000, 60, 0], "junk"],
+                       "some_future_field": {"per_peer_delay_ms": {"2": 4.0}}})
+    (v,) = view.frame(wall=0.0)["vehicles"]
+    assert v["lost"] is True and v["mode"] == "7" and v["fuel"] is None and v["zones"] is None
+    assert v["counters"] == {"deadline_misses": 2}
+    assert v["path"] == [[0.0, 0.0]]  # the origin, in metres
+    json.dumps(view.frame(wall=0.0))
+
+
+# ---------------------------------------------------------------- actions
+
+KNOWN = [1, 2, 3, 4]
+SQUARE = [[300, 430], [380, 430], [380, 470], [300, 470]]
+
+
+def parse(body: object, zones: list[dict] | None = None) -> actions.Action:
+    return actions.parse_action(body, known_vehicles=KNOWN, flight_zones=zones or [], template_zones=["block-a", "crowd"])
+
+
+def test_actions_build_the_cli_commands() -> None:
+    a = parse({"action": "nfz_add", "id": "crane", "polygon": SQUARE, "vehicle": "all"})
+    assert (a.kind, a.target, a.args["id"], len(a.args["polygon"])) == ("nfz_add", "all", "crane", 4)
+    assert parse({"action": "rtl", "vehicle": 2}) == actions.Action(kind="rtl", target=2, args={})
+    t = parse({"action": "threat_add", "id": "smoke", "polygon": SQUARE, "penalty": 0.5, "vehicle": "3"})
+    assert (t.target, t.args["penalty"]) == (3, 0.5)
+    r = parse({"action": "nfz_remove", "id": "crane"}, zones=[{"kind": "nfz", "id": "crane"}])
+    assert (r.kind, r.target, r.args) == ("nfz_remove", "all", {"id": "crane"})
+
+
+@pytest.mark.parametrize("body, words", [
+    ({"action": "rtl", "vehicle": 9}, "vehicle 9 is not in this fleet"),
+    ({"action": "rtl", "vehicle": "two"}, "expected a vehicle id"),
+    ({"action": "launch"}, "unknown action"),
+    ({"action": "nfz_add", "id": "z", "polygon": SQUARE[:2]}, "expected 3 to 64 points, got 2"),
+    ({"action": "nfz_add", "id": "z", "polygon": [[0, 0], [1, "a"], [2, 2]]}, "point 2"),
+    ({"action": "nfz_add", "id": "z", "polygon": [[0, 0], [100, 100], [100, 0], [0, 100]]}, "polygon"),  # a bow tie
+    ({"action": "nfz_add", "id": "z", "polygon": [[0, 0]] * 65}, "expected 3 to 64 points"),
+    ({"action": "nfz_add", "id": "", "polygon": SQUARE}, "zone id"),
+    ({"action": "nfz_add", "id": "block-a", "polygon": SQUARE}, "taken by the mission template"),
+    ({"action": "nfz_remove", "id": "block-a"}, "zone of the mission template"),
+    ({"action": "nfz_remove", "id": "ghost"}, "no nfz 'ghost' was added in flight"),
+    ({"action": "threat_add", "id": "z", "polygon": SQUARE, "penalty": "high"}, "penalty"),
+    ([1, 2], "expected a JSON object"),
+])
+def test_bad_actions_are_refused_with_a_reason(body: object, words: str) -> None:
+    with pytest.raises(ActionRefused, match=re.escape(words) if words != "polygon" else "polygon"):
+        parse(body)
+
+
+def test_confirmation_lists_each_vehicle_affected() -> None:
+    vehicles = [{"id": 1, "lost": False, "mode": "AUTO.MISSION", "committed": "gate"}, {"id": 2, "lost": True}]
+    rows = actions.affected(parse({"action": "hold", "vehicle": "all"}), vehicles)
+    assert [(r["vehicle"], r["lost"], r["does"]) for r in rows] == [(1, False, "holds position"), (2, True, "holds position")]
+    assert [r["vehicle"] for r in actions.affected(parse({"action": "rtl", "vehicle": 2}), vehicles)] == [2]
+
+
+# ---------------------------------------------------------------- the server over the in-memory hub
+
+
+class Served:
+    """gcs serve on 127.0.0.1:<ephemeral> over a MemoryHub with two fake vehicles."""
+
+    def __init__(self, tmp: Path, *, token: str | None, key: bool = True) -> None:
+        self.priv, self.pub = generate_keypair(tmp / "keys")
+        self.hub = MemoryHub()
+        self.vehicles = [FakeVehicle(self.hub.transport(v), K, v, Verifier(load_verify_keys(self.pub))).start()
+                         for v in (1, 2)]
+        self.opts = ServeOptions(host="127.0.0.1", port=0, token=token, rate_hz=10.0,
+                                 key=load_signing_key(self.priv) if key else None)
+        self.out, self.stop = io.StringIO(), asyncio.Event()
+        self.url = ""
+        self.view = FleetView(MISSION)
+
+    async def __aenter__(self) -> "Served":
+        link = Link(self.hub.transport("gcs"), K)
+        self.task = asyncio.create_task(run_server(GcsConfig(), self.opts, self.view, link,
+                                                   fetch_mission=False, out=self.out, stop=self.stop))
+        for _ in range(200):
+            if m := re.search(r"live map at (http://\S+/)", self.out.getvalue()):
+                self.url = m.group(1).split("?")[0]
+                return self
+            await asyncio.sleep(0.02)
+        raise AssertionError(f"gcs serve did not start: {self.out.getvalue()}")
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.stop.set()
+        assert await asyncio.wait_for(self.task, 10) == 0
+
+    def publish_state(self, vid: int, x: float) -> None:
+        asyncio.get_running_loop().create_task(
+            self.hub.transport(f"pub-{vid}").publish(K.state(vid), wire.encode(state(vid, x, 100.0))))
+
+
+@sync
+async def test_page_and_frames_need_the_token_and_show_the_fleet(tmp_path: Path) -> None:
+    async with Served(tmp_path, token=TOKEN) as s, aiohttp.ClientSession() as http:
+        for path in ("", "app.js", "ws", "api/action"):
+            async with http.get(s.url + path) as r:
+                assert r.status == 401, path
+        async with http.get(s.url + "?token=wrong-token-0123456") as r:
+            assert r.status == 401
+        async with http.get(s.url, headers={"Authorization": f"Bearer {TOKEN}"}) as r:
+            assert r.status == 200 and "gcs serve" in await r.text()
+        s.publish_state(1, 10.0)
+        async with http.ws_connect(s.url + f"ws?token={TOKEN}") as ws:
+            hello = json.loads((await ws.receive(5)).data)
+            assert hello["type"] == "hello" and hello["geometry"]["name"] == "example" and hello["actions"] is True
+            frame: dict = {}
+            for _ in range(50):
+                frame = json.loads((await ws.receive(5)).data)
+                if len(frame["vehicles"]) == 2 and frame["vehicles"][0]["position"]:
+                    break
+            assert frame["vehicles"][0]["position"] == [10.0, 100.0]
+            assert frame["vehicles"][1]["zones"] == ["crane", "fence"]  # from the fake's status reply
+
+
+@sync
+async def test_actions_are_signed_and_sent_and_bad_ones_send_nothing(tmp_path: Path) -> None:
+    async with Served(tmp_path, token=None) as s, aiohttp.ClientSession() as http:
+        body = {"action": "nfz_add", "id": "crane-2", "polygon": SQUARE, "vehicle": "all"}
+        async with http.post(s.url + "api/preview", json=body) as r:
+            assert r.status == 200 and [a["vehicle"] for a in (await r.json())["affected"]] == [1, 2]
+        assert not any(v.commands for v in s.vehicles)  # a preview sends nothing
+        async with http.post(s.url + "api/action", json=body) as r:
+            assert r.status == 200 and (await r.json())["ok"] is True
+        for _ in range(100):
+            if all(v.commands for v in s.vehicles):
+                break
+            await asyncio.sleep(0.02)
+        for v in s.vehicles:
+            ((key, cmd),) = v.commands
+            assert (key, cmd.kind, cmd.args["id"]) == (K.cmd("all"), "nfz_add", "crane-2")
+        bad = [{"action": "nfz_add", "id": "x", "polygon": [[0, 0], [1, 1]]}, {"action": "rtl", "vehicle": 7}]
+        for b in bad:
+            async with http.post(s.url + "api/action", json=b) as r:
+                assert r.status == 400 and (await r.json())["error"]
+        async with http.post(s.url + "api/action", data=b"{not json") as r:
+            assert r.status == 400 and "not JSON" in (await r.json())["error"]
+        await asyncio.sleep(0.3)
+        assert [len(v.commands) for v in s.vehicles] == [1, 1] and not any(v.rejected for v in s.vehicles)
+
+
+@sync
+async def test_without_a_key_the_map_is_read_only(tmp_path: Path) -> None:
+    async with Served(tmp_path, token=None, key=False) as s, aiohttp.ClientSession() as http:
+        async with http.post(s.url + "api/action", json={"action": "hold", "vehicle": "all"}) as r:
+            assert r.status == 403 and "without --key" in (await r.json())["error"]
+
+
+@sync
+async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path) -> None:
+    async with Served(tmp_path, token=None) as s:
+        t = s.hub.transport("rogue")
+        await t.publish(K.state(1), b"\x93garbage")
+        await t.publish(K.state(2), wire.encode(state(1, 0.0, 0.0)))  # vehicle 1's state on vehicle 2's key
+        await t.publish(K.obs(1), wire.encode(state(1, 0.0, 0.0)))
+        for _ in range(100):
+            if s.view.counters["dropped"] >= 3:
+                break
+            await asyncio.sleep(0.02)
+        assert s.view.counters["dropped"] == 3 and not s.task.done()
+        assert s.view.vehicles[1].state is None  # nothing of the forged state was taken
+
+
+def test_serve_options_are_checked_before_anything_listens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, words in ((["--listen", "nowhere:80", "--mission", str(EXAMPLE)], "expected an IP address"),
+                        (["--listen", "127.0.0.1:99999", "--mission", str(EXAMPLE)], "port must be 0..65535"),
+                        (["--token", "short", "--mission", str(EXAMPLE)], "--token"),
+                        (["--rate", "100", "--mission", str(EXAMPLE)], "--rate"),
+                        ([], "--mission")):
+        assert commands.main(["serve", *argv]) == 2
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
