@@ -61,8 +61,9 @@ function drawZones(zones) {
   S.zonesDrawn = sig;
   layer.replaceChildren();
   for (const z of zones) {
+    if (z.kind === "nfz" && margin > 0)  // the clearance every path keeps: a stroke 2 x margin wide, half of it outside
+      el("polygon", {class: "nfz-margin", points: pts(z.polygon), "stroke-width": 2 * margin}, layer);
     const p = el("polygon", {class: z.kind, points: pts(z.polygon), "data-id": z.id}, layer);
-    if (z.kind === "nfz") p.setAttribute("stroke-width", 2 * margin);  // the margin kept clear, drawn around
     el("title", {}, p).textContent = z.kind === "nfz" ? `no-fly zone ${z.id} (margin ${margin} m)${z.template ? "" : ", added in flight"}`
       : `threat ${z.id}, ${z.penalty}/m${z.template ? "" : ", added in flight"}`;
     const [x, y] = z.polygon[0];
@@ -107,7 +108,7 @@ function drawVehicles(vehicles) {
     if (!g) {
       const root = el("g", {"data-vehicle": v.id}, layer);
       g = {root, body: el("polygon", {class: "vehicle", points: "0,-12 7,8 0,4 -7,8", fill: colour(v.id)}, root),
-           label: el("text", {class: "vehicle-label", x: 10, y: -8}, root)};
+           label: el("text", {class: "vehicle-label", x: 10, y: -8}, root)};  // the body turns, the label stays upright
       g.title = el("title", {}, g.body);
       S.vehicles.set(v.id, g);
     }
@@ -116,7 +117,8 @@ function drawVehicles(vehicles) {
     g.label.textContent = v.lost ? `${v.id} LOST` : `${v.id}`;
     if (!v.position) continue;
     const [x, y] = v.position;
-    g.root.setAttribute("transform", `translate(${x},${-y}) rotate(${v.heading || 0})`);
+    g.root.setAttribute("transform", `translate(${x},${-y})`);
+    g.body.setAttribute("transform", `rotate(${v.heading || 0})`);
     g.root.dataset.x = x; g.root.dataset.y = y;
     g.title.textContent = `vehicle ${v.id}: ${v.mode || "-"}, ${v.intention || "-"}, committed ${v.committed || "-"}` +
       `\nE ${fmt(x, 0)} N ${fmt(y, 0)} m @ ${fmt(v.alt, 0)} m, heading ${fmt(v.heading, 0)}°\n${latlon(x, y)}`;
