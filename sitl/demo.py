@@ -2,7 +2,8 @@
 
 Four ``sitl`` vehicles and four ``agentd`` daemons (real processes, Zenoh peer
 to peer on 127.0.0.1, MAVLink over UDP) fly ``deploy/missions/example.yaml``
-faster than real time. Halfway through, the operator (a signed ``gcs`` command)
+faster than real time, and ``gcs serve`` shows them live in a browser (its URL
+is printed; ``--serve-listen`` moves it, ``--no-serve`` leaves it out). Halfway through, the operator (a signed ``gcs`` command)
 adds a no-fly zone; the fleet reroutes around it. At the end every process is
 stopped and the section 5.3 metrics are computed from the vehicles' own
 observation logs: ``out/demo/report.md``, ``report.json`` and ``map.png``.
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import shutil
 import subprocess
 import sys
@@ -44,11 +46,29 @@ def _gcs(fleet: Fleet, *args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=30)
 
 
+def _serve(stack: contextlib.ExitStack, fleet: Fleet, listen: str, keys: Path, out: Path) -> None:
+    """Start gcs serve on the fleet and print its URL; the demo flies on without it if it cannot start."""
+    from gcs.serve_testing import ServeProcess
+
+    connect = [a for v in fleet.vehicles for a in ("--connect", fleet.endpoint(v))]
+    try:
+        srv = stack.enter_context(ServeProcess(["--listen", listen, "--key", str(keys / "gcs.key"), "--mission",
+                                                str(MISSION), "--fleet", fleet.fleet, *connect],
+                                               out / "logs" / "gcs-serve.log"))
+    except RuntimeError as e:
+        print(f"demo: warning: no live map ({str(e).strip()[-200:]})")
+        return
+    print(f"demo: live map at {srv.url} (gcs serve; its log: {out / 'logs' / 'gcs-serve.log'})")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sitl.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, default=75.0, help="wall seconds of flight (default 75)")
     p.add_argument("--speedup", type=float, default=5.0, help="mission seconds per wall second (default 5)")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "demo", help="where the report, map and logs go")
+    p.add_argument("--serve-listen", default="127.0.0.1:8080", metavar="HOST:PORT",
+                   help="where gcs serve shows the live map (default 127.0.0.1:8080)")
+    p.add_argument("--no-serve", action="store_true", help="do not start gcs serve")
     args = p.parse_args(argv)
     out: Path = args.out
     if out.exists():
@@ -61,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"demo: 4 sitl + 4 agentd on 127.0.0.1, mission {MISSION.relative_to(ROOT)}, x{args.speedup:g} speed, "
           f"{args.duration:.0f} s; logs in {out / 'logs'}")
     injected = False
-    with fleet:
+    with fleet, contextlib.ExitStack() as stack:
+        if not args.no_serve:
+            _serve(stack, fleet, args.serve_listen, keys, out)
         started = time.monotonic()
         while (elapsed := time.monotonic() - started) < args.duration:
             time.sleep(3.0)
