@@ -12,6 +12,7 @@ import functools
 import io
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import aiohttp
@@ -19,10 +20,10 @@ import pytest
 
 from agentd import wire
 from agentd.model.template import load_mission
-from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys
+from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign_message
 from agentd.testing import MemoryHub
 from agentd.transport.keys import Keys
-from gcs import actions, commands
+from gcs import actions, commands, messages
 from gcs.errors import ActionRefused
 from gcs.link import Link
 from gcs.live import LOST_AFTER_S, FleetView
@@ -150,7 +151,7 @@ def test_confirmation_lists_each_vehicle_affected() -> None:
 class Served:
     """gcs serve on 127.0.0.1:<ephemeral> over a MemoryHub with two fake vehicles."""
 
-    def __init__(self, tmp: Path, *, token: str | None, key: bool = True) -> None:
+    def __init__(self, tmp: Path, *, token: str | None, key: bool = True, mission: bool = True) -> None:
         self.priv, self.pub = generate_keypair(tmp / "keys")
         self.hub = MemoryHub()
         self.vehicles = [FakeVehicle(self.hub.transport(v), K, v, Verifier(load_verify_keys(self.pub))).start()
@@ -159,12 +160,13 @@ class Served:
                                  key=load_signing_key(self.priv) if key else None)
         self.out, self.stop = io.StringIO(), asyncio.Event()
         self.url = ""
-        self.view = FleetView(MISSION)
+        self.view = FleetView(MISSION if mission else None)
 
     async def __aenter__(self) -> "Served":
         link = Link(self.hub.transport("gcs"), K)
         self.task = asyncio.create_task(run_server(GcsConfig(), self.opts, self.view, link,
-                                                   fetch_mission=False, out=self.out, stop=self.stop))
+                                                   fetch_mission=self.view.mission is None, out=self.out,
+                                                   stop=self.stop))
         for _ in range(200):
             if m := re.search(r"live map at (http://\S+/)", self.out.getvalue()):
                 self.url = m.group(1).split("?")[0]
@@ -250,6 +252,23 @@ async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path
             await asyncio.sleep(0.02)
         assert s.view.counters["dropped"] == 3 and not s.task.done()
         assert s.view.vehicles[1].state is None  # nothing of the forged state was taken
+
+
+@sync
+async def test_without_a_mission_file_the_signed_mission_is_fetched_from_the_fleet(tmp_path: Path) -> None:
+    s = Served(tmp_path, token=None, mission=False)
+    forger = load_signing_key(generate_keypair(tmp_path / "forger")[0])
+    offers = {"real": sign_message(messages.mission_offer(MISSION, 5, 0.0), load_signing_key(s.priv)),
+              "forged": sign_message(messages.mission_offer(replace(MISSION, name="forged"), 9, 0.0), forger)}
+    for i, envelope in enumerate(offers.values()):  # two vehicles serve it, as agentd does after an upload
+        s.hub.transport(f"serving-{i}").queryable(K.mission(), lambda k, p, e=envelope: e)
+    async with s:
+        for _ in range(200):
+            if s.view.mission is not None:
+                break
+            await asyncio.sleep(0.02)
+        assert s.view.mission is not None and (s.view.mission.name, s.view.mission.revision) == ("example", 5)
+        assert s.view.counters["dropped"] >= 1  # the forged one, refused by its signature
 
 
 def test_serve_options_are_checked_before_anything_listens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
