@@ -31,6 +31,7 @@ TRAIL_POINTS = 20  # positions kept per vehicle for its trail (a state every 0.5
 TRAIL_MIN_STEP_M = 2.0  # a new trail point only after the vehicle moved this far
 MAX_VEHICLES = 255  # MAVLink system ids
 COUNTERS = ("deadline_misses", "rounds_timed_out", "rejected_gcs", "dropped_messages", "loop_restarts")
+MAX_COUNTERS = 96  # per vehicle in a frame: agentd has about 60
 
 
 def _finite(v: Any) -> float | None:
@@ -178,7 +179,9 @@ class FleetView:
         age = None if t.state_wall is None else max(0.0, wall - t.state_wall)
         lost = not t.alive or age is None or age > LOST_AFTER_S
         raw = st.get("counters")
-        counters = {k: raw.get(k) for k in COUNTERS if isinstance(raw, Mapping) and type(raw.get(k)) is int}
+        # the panel's columns first, then whatever else the vehicle counts (agentd gains counters over time)
+        counters = {k: raw[k] for k in (*COUNTERS, *sorted(map(str, raw)))[:MAX_COUNTERS]
+                    if k in raw and type(raw[k]) is int} if isinstance(raw, Mapping) else {}
         zones = st.get("constraints")
         return {
             "id": t.vid, "lost": lost, "alive": t.alive, "link_age": None if age is None else round(age, 2),

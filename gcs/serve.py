@@ -11,7 +11,10 @@ was started with and published exactly as the CLI does.
 Security. The default bind is 127.0.0.1. A non-loopback ``--listen`` needs a
 token (``--token``, or one is generated and printed); with a token every HTTP
 and WebSocket request must carry it (``?token=`` or ``Authorization: Bearer``)
-or is answered 401. Without ``--key`` the map is read-only.
+or is answered 401. Requests from another site's page are refused whatever the
+bind (an ``Origin`` that is not ours, a ``Host`` that is not loopback without a
+token, a POST that is not ``application/json``): a browser lets any page open a
+WebSocket or send a simple POST to 127.0.0.1. Without ``--key`` the map is read-only.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 from typing import Any, TextIO
+from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
@@ -44,6 +48,7 @@ PAGES = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascrip
 MAX_BODY = 64 * 1024  # bytes of an action request: a zone of 64 vertices is under 4 kB
 MAX_CLIENTS = 32  # open WebSockets; an operator's laptop, not a public site
 PROGRESS_S = 5.0
+LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1"}
 
 
 class Server:
@@ -74,6 +79,15 @@ class Server:
             if not hmac.compare_digest(given.encode(), token.encode()):
                 log.warning("serve.unauthorized path=%s peer=%s", request.path, request.remote)
                 return web.json_response({"ok": False, "error": "missing or wrong token"}, status=401)
+        elif urlsplit(f"//{request.host}").hostname not in LOOPBACK_NAMES:
+            # no token means a loopback bind: another Host is a DNS-rebinding page reaching us through the browser
+            return web.json_response({"ok": False, "error": f"unexpected Host {request.host[:80]!r}"}, status=403)
+        origin = request.headers.get("Origin")
+        if origin is not None and urlsplit(origin).netloc != request.host:
+            # a page of another site (WebSockets and simple POSTs are not stopped by the browser's same-origin rule)
+            return web.json_response({"ok": False, "error": "cross-origin request refused"}, status=403)
+        if request.method == "POST" and request.content_type != "application/json":
+            return web.json_response({"ok": False, "error": "expected Content-Type: application/json"}, status=415)
         return await handler(request)
 
     # ------------------------------------------------------------------ pages and frames

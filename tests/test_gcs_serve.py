@@ -94,6 +94,8 @@ def test_status_fields_are_read_defensively() -> None:
     (v,) = view.frame(wall=0.0)["vehicles"]
     assert v["lost"] is True and v["mode"] == "7" and v["fuel"] is None and v["zones"] is None
     assert v["counters"] == {"deadline_misses": 2}
+    view.on_status(3, {"counters": {"rounds_timed_out": 1, "peer_delay_ms_max": 40, "zeta": True}})
+    assert list(view.frame(wall=0.0)["vehicles"][0]["counters"]) == ["rounds_timed_out", "peer_delay_ms_max"]
     assert v["path"] == [[0.0, 0.0]]  # the origin, in metres
     json.dumps(view.frame(wall=0.0))
 
@@ -226,8 +228,20 @@ async def test_actions_are_signed_and_sent_and_bad_ones_send_nothing(tmp_path: P
         for b in bad:
             async with http.post(s.url + "api/action", json=b) as r:
                 assert r.status == 400 and (await r.json())["error"]
-        async with http.post(s.url + "api/action", data=b"{not json") as r:
+        async with http.post(s.url + "api/action", data=b"{not json", headers={"Content-Type": "application/json"}) as r:
             assert r.status == 400 and "not JSON" in (await r.json())["error"]
+        # what another site's page could send through the operator's browser
+        hold = json.dumps({"action": "hold", "vehicle": "all"})
+        async with http.post(s.url + "api/action", data=hold, headers={"Content-Type": "text/plain"}) as r:
+            assert r.status == 415
+        async with http.post(s.url + "api/action", json={"action": "hold", "vehicle": "all"},
+                             headers={"Origin": "http://evil.example"}) as r:
+            assert r.status == 403 and "cross-origin" in (await r.json())["error"]
+        async with http.post(s.url + "api/action", json={"action": "hold", "vehicle": "all"},
+                             headers={"Host": "evil.example:8080"}) as r:
+            assert r.status == 403 and "Host" in (await r.json())["error"]
+        with pytest.raises(aiohttp.WSServerHandshakeError):
+            await http.ws_connect(s.url + "ws", headers={"Origin": "http://evil.example"})
         await asyncio.sleep(0.3)
         assert [len(v.commands) for v in s.vehicles] == [1, 1] and not any(v.rejected for v in s.vehicles)
 

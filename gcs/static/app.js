@@ -166,8 +166,9 @@ function drawPanel(vehicles) {
       mode: v.mode || "-", intention: v.intention || "-", committed: v.committed || "-", fuel: fmt(v.fuel),
       link: v.link_age === null ? "-" : `${fmt(v.link_age)} s`, rev: v.revision === null ? "-" : v.revision,
       zones: v.zones === null ? "-" : (v.zones.join(",") || "none"),
-      counters: ["deadline_misses", "rounds_timed_out", "rejected_gcs"].map((k) => c[k] ?? "-").join(" / "),
+      counters: ["deadline_misses", "rounds_timed_out", "rejected_gcs", "dropped_messages"].map((k) => c[k] ?? "-").join(" / "),
     };
+    row.cells.counters.title = Object.entries(c).map(([k, n]) => `${k} ${n}`).join("\n");
     for (const k of COLUMNS) if (row.cells[k].textContent !== String(text[k])) row.cells[k].textContent = text[k];
   }
 }
