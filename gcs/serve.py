@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, TextIO
 from urllib.parse import urlsplit
 
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from agentd.security import Verifier, sign_message
 from gcs import actions, messages
@@ -186,6 +186,15 @@ class Server:
                                   "message": f"{action.kind} revision {cmd.revision} signed by key {self.opts.key.id}, "
                                              f"published on {key}"})
 
+    async def close_pages(self) -> None:
+        """Tell every open page the server is going away."""
+        for ws in list(self.clients):
+            try:
+                await asyncio.wait_for(ws.close(code=WSCloseCode.GOING_AWAY, message=b"gcs serve stopped"), 1.0)
+            except (asyncio.TimeoutError, ConnectionError, RuntimeError):
+                pass
+        self.clients.clear()
+
     # ------------------------------------------------------------------ progress
 
     async def progress(self, out: TextIO) -> None:
@@ -206,7 +215,7 @@ async def run_server(config: GcsConfig, opts: ServeOptions, view: FleetView, lin
     verifier = Verifier([opts.key.public]) if opts.key is not None else None
     feed = Feed(link, view, verifier, fetch_mission=fetch_mission)
     server = Server(config, opts, view, link)
-    runner = web.AppRunner(server.app, access_log=None, handle_signals=False)
+    runner = web.AppRunner(server.app, access_log=None, handle_signals=False, shutdown_timeout=2.0)
     await runner.setup()
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -235,6 +244,7 @@ async def run_server(config: GcsConfig, opts: ServeOptions, view: FleetView, lin
             task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         await feed.close()
+        await server.close_pages()  # an open WebSocket would hold the runner's cleanup for its whole timeout
         await runner.cleanup()
         await link.close()
     print("gcs serve: stopped", file=out, flush=True)

@@ -60,6 +60,7 @@ def setup(tmp_path_factory: pytest.TempPathFactory):
             with ServeProcess(["--listen", "127.0.0.1:0", "--key", str(work / "keys" / "gcs.key"),
                                "--mission", str(MISSION), "--fleet", fleet.fleet, *connect], work / "serve.log") as srv:
                 yield fleet, srv, browser, work
+                assert srv.stop(timeout=5.0) == 0, "gcs serve did not stop cleanly on SIGTERM with a page open"
     finally:
         quit_browser(browser)
 
