@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 from agentd import wire  # noqa: E402
 from agentd.security import generate_keypair  # noqa: E402
 from agentd.transport.keys import Keys  # noqa: E402
-from gcs.serve_testing import ServeProcess, chromium, quit_browser  # noqa: E402
+from gcs.serve_testing import MissingBrowser, ServeProcess, chromium, quit_browser  # noqa: E402
 from sitl.fleet import free_port_base  # noqa: E402
 
 VEHICLES, TARGETS, SIDE_M = 16, 200, 3000.0
@@ -148,6 +148,11 @@ def main() -> int:
     if args.fake_fleet:
         asyncio.run(fake_fleet(args.fake_fleet[0], Path(args.fake_fleet[1]), float(args.fake_fleet[2])))
         return 0
+    try:
+        quit_browser(chromium())  # fail now, not after the fleet is up
+    except MissingBrowser as e:
+        print(f"bench_serve: {e}", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         mission = work / "mission.yaml"

@@ -104,14 +104,14 @@ def parse_action(body: Any, *, known_vehicles: Sequence[int], flight_zones: Sequ
     return Action(kind=kind, target=target, args=args)
 
 
-def affected(action: Action, vehicles: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per vehicle the action reaches: its id, whether it is reachable now, and what it will do."""
+def affected(action: Action, vehicles: Sequence[Mapping[str, Any]], known: Sequence[int] = ()) -> list[dict[str, Any]]:
+    """Per vehicle the action reaches (heard from, or in the mission): what it will do and what it does now."""
     does = DOES[action.kind].format(id=action.args.get("id", ""))
+    heard = {v.get("id"): v for v in vehicles}
+    ids = sorted(set(heard) | set(known)) if action.target == "all" else [action.target]
     rows = []
-    for v in vehicles:
-        if action.target == "all" or v.get("id") == action.target:
-            rows.append({"vehicle": v.get("id"), "lost": bool(v.get("lost")), "does": does,
-                         "now": f"{v.get('mode') or '-'}, committed to {v.get('committed') or 'nothing'}"})
-    if not rows and action.target != "all":
-        rows.append({"vehicle": action.target, "lost": True, "does": does, "now": "never heard from"})
+    for vid in ids:
+        v = heard.get(vid)
+        now = f"{v.get('mode') or '-'}, committed to {v.get('committed') or 'nothing'}" if v else "never heard from"
+        rows.append({"vehicle": vid, "lost": v is None or bool(v.get("lost")), "does": does, "now": now})
     return rows

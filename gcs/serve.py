@@ -127,8 +127,12 @@ class Server:
             hello = None
             if self.view.geometry is not self._geometry_sent:  # a mission arrived or changed revision
                 self._geometry_sent, hello = self.view.geometry, self._hello()
-            self.frame_text = json.dumps(self.view.frame(time.monotonic()), separators=(",", ":"))
-            self.frames += 1
+            try:
+                self.frame_text = json.dumps(self.view.frame(time.monotonic()), separators=(",", ":"))
+                self.frames += 1
+            except Exception:  # noqa: BLE001 - a bug in rendering one frame must not freeze every page for good
+                log.exception("serve.frame_failed")
+                hello = None
             for ws in list(self.clients):
                 try:
                     if hello:
@@ -162,7 +166,7 @@ class Server:
             return self._refused(e)
         frame = self.view.frame(time.monotonic())
         return web.json_response({"ok": True, "kind": action.kind, "target": action.target,
-                                  "affected": actions.affected(action, frame["vehicles"])})
+                                  "affected": actions.affected(action, frame["vehicles"], self.view.known_vehicles())})
 
     async def _action(self, request: web.Request) -> web.Response:
         if self.opts.key is None:
@@ -228,7 +232,7 @@ async def run_server(config: GcsConfig, opts: ServeOptions, view: FleetView, lin
             await site.start()
         except OSError as e:
             raise GcsFailure(f"cannot listen on {opts.host}:{opts.port}: {e.strerror or e}") from None
-        port = site._server.sockets[0].getsockname()[1] if site._server and site._server.sockets else opts.port  # type: ignore[union-attr]
+        port = runner.addresses[0][1] if runner.addresses else opts.port  # the one picked for port 0
         feed.start()
         tasks = [loop.create_task(server.broadcast()), loop.create_task(server.progress(out))]
         host = f"[{opts.host}]" if ":" in opts.host else opts.host

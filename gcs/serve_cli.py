@@ -7,6 +7,7 @@ import ipaddress
 import math
 import secrets
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
@@ -34,9 +35,9 @@ class ServeOptions:
     key: SigningKey | None
 
 
-def add_parser(add: object) -> None:
-    """Declare ``gcs serve``'s options on the subparser factory of gcs.commands."""
-    p: argparse.ArgumentParser = add("serve", "the operator's live map: a web page of the fleet, updated live")  # type: ignore[operator]
+def add_parser(add: Callable[[str, str], argparse.ArgumentParser]) -> None:
+    """Declare ``gcs serve``'s options with the subparser factory of gcs.commands."""
+    p = add("serve", "the operator's live map: a web page of the fleet, updated live")
     p.add_argument("--listen", default=DEFAULT_LISTEN, metavar="HOST:PORT",
                    help=f"address to serve on (default {DEFAULT_LISTEN}; a non-loopback one needs a token)")
     p.add_argument("--token", help=f"required on every request (at least {MIN_TOKEN} characters); generated and "

@@ -145,6 +145,8 @@ def test_confirmation_lists_each_vehicle_affected() -> None:
     rows = actions.affected(parse({"action": "hold", "vehicle": "all"}), vehicles)
     assert [(r["vehicle"], r["lost"], r["does"]) for r in rows] == [(1, False, "holds position"), (2, True, "holds position")]
     assert [r["vehicle"] for r in actions.affected(parse({"action": "rtl", "vehicle": 2}), vehicles)] == [2]
+    silent = actions.affected(parse({"action": "resume", "vehicle": "all"}), vehicles, known=[1, 2, 3])
+    assert [(r["vehicle"], r["lost"], r["now"]) for r in silent][2] == (3, True, "never heard from")
 
 
 # ---------------------------------------------------------------- the server over the in-memory hub
@@ -213,7 +215,9 @@ async def test_actions_are_signed_and_sent_and_bad_ones_send_nothing(tmp_path: P
     async with Served(tmp_path, token=None) as s, aiohttp.ClientSession() as http:
         body = {"action": "nfz_add", "id": "crane-2", "polygon": SQUARE, "vehicle": "all"}
         async with http.post(s.url + "api/preview", json=body) as r:
-            assert r.status == 200 and [a["vehicle"] for a in (await r.json())["affected"]] == [1, 2]
+            rows = (await r.json())["affected"]
+            assert r.status == 200 and [a["vehicle"] for a in rows] == [1, 2, 3, 4]  # the mission's 3 and 4 too
+            assert [a["now"] for a in rows][2:] == ["never heard from"] * 2
         assert not any(v.commands for v in s.vehicles)  # a preview sends nothing
         async with http.post(s.url + "api/action", json=body) as r:
             assert r.status == 200 and (await r.json())["ok"] is True
