@@ -101,6 +101,18 @@ def confirm_dialog(browser) -> list[str]:
 
 def test_live_map_in_a_real_browser(setup) -> None:
     fleet, srv, browser, work = setup
+    try:
+        live_map_checks(fleet, srv, browser, work)
+    except BaseException:
+        # what the operator would have seen, and what the server said, for whoever reads the failure
+        browser.save_screenshot(str(work / "failure.png"))
+        print(f"page message: {message(browser)!r}; rows: {rows(browser)}; screenshot {work / 'failure.png'}")
+        print("gcs serve said:\n" + "\n".join((work / "serve.log").read_text().splitlines()[-10:])
+              + (work / "serve.err").read_text()[-3000:])
+        raise
+
+
+def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> None:
     by = "id"
     opened = time.monotonic()
     browser.get(srv.url)

@@ -19,6 +19,7 @@ function pts(poly) { return poly.map(([x, y]) => `${x},${-y}`).join(" "); }
 function fmt(v, d = 1) { return v === null || v === undefined ? "-" : Number(v).toFixed(d); }
 function colour(id) { return COLOURS[(id - 1) % COLOURS.length]; }
 function latlon(e, n) {
+  if (!S.geometry) return "(no mission yet)";
   const o = S.geometry.origin;
   const lat = o.lat + n * o.deg_per_m, lon = o.lon + e * o.deg_per_m / Math.cos(o.lat * Math.PI / 180);
   return `${lat.toFixed(6)}, ${lon.toFixed(6)}`;
