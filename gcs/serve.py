@@ -48,6 +48,7 @@ PAGES = {"/": ("index.html", "text/html"), "/app.js": ("app.js", "text/javascrip
 MAX_BODY = 64 * 1024  # bytes of an action request: a zone of 64 vertices is under 4 kB
 MAX_CLIENTS = 32  # open WebSockets; an operator's laptop, not a public site
 PROGRESS_S = 5.0
+SEND_TIMEOUT_S = 1.0  # for one frame to one page: a stalled page must not hold back the others
 LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1"}
 
 
@@ -62,6 +63,7 @@ class Server:
         self.actions_sent = 0
         self.refused = 0
         self._geometry_sent: Any = None
+        self._closing: set[asyncio.Task[Any]] = set()
         self.app = web.Application(middlewares=[self._auth], client_max_size=MAX_BODY)
         self.app.router.add_get("/ws", self._ws)
         self.app.router.add_post("/api/preview", self._preview)
@@ -132,14 +134,16 @@ class Server:
                 self.frames += 1
             except Exception:  # noqa: BLE001 - a bug in rendering one frame must not freeze every page for good
                 log.exception("serve.frame_failed")
-                hello = None
+            texts = [t for t in (hello, self.frame_text) if t]
             for ws in list(self.clients):
                 try:
-                    if hello:
-                        await ws.send_str(hello)
-                    await ws.send_str(self.frame_text)
-                except (ConnectionError, RuntimeError):
+                    for text in texts:  # a page that cannot take a frame in time is dropped, not waited for
+                        await asyncio.wait_for(ws.send_str(text), SEND_TIMEOUT_S)
+                except (ConnectionError, RuntimeError, asyncio.TimeoutError):
                     self.clients.discard(ws)
+                    task = asyncio.get_running_loop().create_task(ws.close(code=WSCloseCode.GOING_AWAY))
+                    self._closing.add(task)  # held until done: the loop keeps only weak references to tasks
+                    task.add_done_callback(self._closing.discard)
             await asyncio.sleep(max(0.0, period - (time.monotonic() - started)))
 
     # ------------------------------------------------------------------ actions
