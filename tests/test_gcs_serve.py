@@ -289,6 +289,33 @@ async def test_without_a_mission_file_the_signed_mission_is_fetched_from_the_fle
         assert s.view.counters["dropped"] >= 1  # the forged one, refused by its signature
 
 
+@sync
+async def test_zones_in_force_come_from_the_vehicles_signed_constraint_sets_and_can_be_removed(tmp_path: Path) -> None:
+    async with Served(tmp_path, token=None) as s, aiohttp.ClientSession() as http:
+        key, forger = load_signing_key(s.priv), load_signing_key(generate_keypair(tmp_path / "forger")[0])
+        crane = messages.command("nfz_add", "all", messages.nfz_args("crane", "300,430 380,430 380,470"), 10.0)
+        lifted = messages.command("nfz_add", "all", messages.nfz_args("gone", "300,430 380,430 380,470"), 10.0)
+        lift = messages.command("nfz_remove", "all", {"id": "gone"}, 11.0)
+        fake = messages.command("nfz_add", "all", messages.nfz_args("fake", "0,0 50,0 50,50"), 12.0)
+        held = (sign_message(crane, key), sign_message(lifted, key), sign_message(lift, key), sign_message(fake, forger))
+        reply = wire.encode(wire.ConstraintSet(vehicle=1, revision=MISSION.revision, commands=held))
+        s.hub.transport("holder").queryable(K.constraints(1), lambda k, p: reply)
+        for _ in range(200):  # polled every 2 s
+            if s.view.zones:
+                break
+            await asyncio.sleep(0.05)
+        assert [(z["kind"], z["id"], z["template"]) for z in s.view.zones] == [("nfz", "crane", False)]
+        assert s.view.counters["dropped"] >= 1  # the forged one
+        body = {"action": "nfz_remove", "id": "crane", "vehicle": "all"}
+        async with http.post(s.url + "api/action", json=body) as r:
+            assert r.status == 200, await r.text()
+        for _ in range(100):
+            if all(v.commands for v in s.vehicles):
+                break
+            await asyncio.sleep(0.02)
+        assert [(c.kind, c.args) for v in s.vehicles for _, c in v.commands] == [("nfz_remove", {"id": "crane"})] * 2
+
+
 def test_serve_options_are_checked_before_anything_listens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     for argv, words in ((["--listen", "nowhere:80", "--mission", str(EXAMPLE)], "expected an IP address"),
                         (["--listen", "127.0.0.1:99999", "--mission", str(EXAMPLE)], "port must be 0..65535"),

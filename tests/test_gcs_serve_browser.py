@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -147,6 +148,11 @@ def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> Non
     browser.find_element(by, "draw-send").click()
     assert wait_until(lambda: "vehicle 9 is not in this fleet" in message(browser), 5, 0.05), message(browser)
     browser.save_screenshot(str(work / "02-refused.png"))
+    cursor = browser.find_element(by, "cursor").text  # the last click's point, in metres and lat/lon
+    m = re.match(r"E (-?\d+) m, N (-?\d+) m · (\d+\.\d+), (\d+\.\d+)", cursor)
+    assert m and abs(int(m[1]) - 440) <= 3 and abs(int(m[2]) - 520) <= 3, cursor
+    assert abs(float(m[3]) - 40.85468) < 1e-4 and abs(float(m[4]) - 14.27522) < 1e-4, cursor  # as sitl.geo has it
+    assert len(browser.find_element(by, "tl-eci").get_attribute("points").split()) > 2  # the ECI timeline
 
     # the same drawing, for all vehicles, with a good id: the dialog lists the four, and the zone reaches them
     vehicle.clear()
