@@ -62,3 +62,7 @@ def as_gcs_error(e: GcsError | MissionError | TransportError) -> GcsError:
     if isinstance(e, MissionError):
         return BadInput(str(e))
     return GcsFailure(str(e))
+
+
+class ActionRefused(AgentError):
+    """An operator action from the ``gcs serve`` page was refused before anything was signed or sent."""
