@@ -49,6 +49,7 @@ from agentd.transport.keys import Keys
 log = logging.getLogger("agentd.agent")
 
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
+LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a peer flying these is leaving the patrol
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
@@ -379,9 +380,15 @@ class Agent(Inbound, Catchup):
         assert b.problem is not None and b.mission is not None
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
-            last_obs=list(b.last_obs), alive=b.alive_peers(), problem=b.problem, goal=b.goal, library=self.library,
+            last_obs=list(b.last_obs), alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
             gone=self.gone_peers())
+
+    def patrolling_peers(self) -> frozenset[int]:
+        """Live peers still on the job: not seen returning home or landing (those leave the patrol's members)."""
+        b = self.beliefs
+        return frozenset(v for v in b.alive_peers()
+                         if b.peers[v].state is None or b.peers[v].state.mode.upper() not in LEAVING_MODES)
 
     def gone_peers(self) -> frozenset[int]:
         """Silent peers known to be out of the way: last seen returning home or landing, or silent beyond their fuel.
@@ -399,7 +406,7 @@ class Agent(Inbound, Catchup):
             if peer.alive or vid == self.vid or st is None:
                 continue
             endurance = st.fuel / (burn * v0) if burn > 0 else SILENT_NO_FUEL_S
-            if st.mode.upper() in ("RTL", "LAND", "LANDED") or now - st.t > endurance:
+            if st.mode.upper() in LEAVING_MODES or now - st.t > endurance:
                 out.add(vid)
         return frozenset(out)
 
