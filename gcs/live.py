@@ -24,7 +24,7 @@ from typing import Any
 from agentd import wire
 from agentd.model.eci import EventModel
 from agentd.model.mission import Mission
-from sitl.geo import _DEG_PER_M, geo_to_enu
+from agentd.geo import _DEG_PER_M, geo_to_enu
 
 LOST_AFTER_S = 1.5  # wall seconds without a state: agentd publishes one every 0.5 s
 TRAIL_POINTS = 20  # positions kept per vehicle for its trail (a state every 0.5 s)

@@ -151,7 +151,7 @@ def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> Non
     cursor = browser.find_element(by, "cursor").text  # the last click's point, in metres and lat/lon
     m = re.match(r"E (-?\d+) m, N (-?\d+) m · (\d+\.\d+), (\d+\.\d+)", cursor)
     assert m and abs(int(m[1]) - 440) <= 3 and abs(int(m[2]) - 520) <= 3, cursor
-    assert abs(float(m[3]) - 40.85468) < 1e-4 and abs(float(m[4]) - 14.27522) < 1e-4, cursor  # as sitl.geo has it
+    assert abs(float(m[3]) - 40.85468) < 1e-4 and abs(float(m[4]) - 14.27522) < 1e-4, cursor  # as agentd.geo has it
     assert len(browser.find_element(by, "tl-eci").get_attribute("points").split()) > 2  # the ECI timeline
 
     # the same drawing, for all vehicles, with a good id: the dialog lists the four, and the zone reaches them
