@@ -285,7 +285,13 @@ class Agent(Inbound, Catchup):
         self.flight.altitude_m = b.mission.altitude_m
         self.flight.speed_mps = b.mission.v0
         self.autopilot.fuel_capacity = b.mission.fuel.capacity
-        log.info("mission.accepted name=%s revision=%d targets=%d", b.mission.name, b.revision, b.problem.n)
+        log.info("mission.accepted name=%s revision=%d targets=%d negotiator=%s", b.mission.name, b.revision,
+                 b.problem.n, b.mission.negotiation.kind.value)
+        epoch_wall = b.mission.epoch_s / self.clock.speedup
+        planning = self.scheduler.network.budget_s("Planning")
+        if epoch_wall < planning:
+            log.warning("timing.epoch_shorter_than_planning epoch_wall_s=%.3f planning_budget_s=%.3f "
+                        "(reactions may queue when links are slow)", epoch_wall, planning)
 
     def can_plan(self) -> bool:
         b = self.beliefs
