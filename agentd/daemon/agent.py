@@ -96,6 +96,7 @@ class Agent(Inbound, Catchup):
         self._mission_envelope: bytes | None = None
         self._mission_issued_at: float | None = None  # when the GCS signed the mission (None: from a file)
         self._last_catchup: dict[str, float] = {}
+        self._published: wire.VehicleState | None = None  # my last published state
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -249,6 +250,7 @@ class Agent(Inbound, Catchup):
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest())
             await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
+            self._published = msg
 
     async def _persist_loop(self) -> None:
         while True:
@@ -422,13 +424,14 @@ class Agent(Inbound, Catchup):
         if b.problem is None:
             return {}
         out = {}
-        for vid, peer in b.peers.items():
-            if peer.state is None:
-                continue
-            pos = peer.state.position
+        states = {vid: peer.state for vid, peer in b.peers.items() if peer.state is not None}
+        if self._published is not None:  # myself as my peers know me, so that we all plan from the same starts
+            states[self.vid] = self._published
+        for vid, state in states.items():
+            pos = state.position
             at = next((k for k, p in enumerate(b.problem.positions)
                        if abs(p[0] - pos[0]) < 1.0 and abs(p[1] - pos[1]) < 1.0), None)
-            out[vid] = VehicleSituation(vehicle=vid, position=pos, fuel=peer.state.fuel, at_target=at)
+            out[vid] = VehicleSituation(vehicle=vid, position=pos, fuel=state.fuel, at_target=at)
         return out
 
     def _set_itinerary(self, it: Itinerary | None) -> None:

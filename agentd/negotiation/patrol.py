@@ -126,11 +126,20 @@ class PatrolNegotiator:
 
     def _refresh_plan(self, epoch: int, now: int, situation: VehicleSituation, alive: frozenset[int],
                       views: Mapping[int, VehicleSituation], last_obs: Sequence[int]) -> None:
+        """Plan anew when the members or the rates changed (on an aligned epoch).
+
+        The starts come from what every member knows alike: announced
+        commitments, and positions as published in states (my own included,
+        when the driver passes my last published one), so equal knowledge gives
+        equal plans. Waiting to hear every member first would make vehicles plan
+        at different instants, which disagrees more than a missed announcement.
+        """
         members = sorted({self.vehicle} | {v for v in alive if v in self.problem.homes})
         key = self._key(members, now)
         if key == self.plan_key or epoch % self.align:
             return
-        starts = {v: self._start(v, now, situation if v == self.vehicle else views.get(v)) for v in members}
+        mine = situation if situation.committed is not None else views.get(self.vehicle, situation)
+        starts = {v: self._start(v, now, mine if v == self.vehicle else views.get(v)) for v in members}
         inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=tuple(last_obs))
         if self.builder is None:
             self.wanted = inputs
