@@ -35,6 +35,7 @@ class Proposal:
     epoch: int
     round: int  # 1-based exchange within the epoch (DSA: n_neg + 1 is the commit round)
     itinerary: Itinerary
+    taking: bool = False  # patrol: the proposer takes its first visit as a new commitment this epoch unless beaten
 
 
 @dataclass(frozen=True)

@@ -94,6 +94,7 @@ class PatrolNegotiator:
         self._pos: int | None = None  # route position of my last taken visit (None: join my slot)
         self._next: tuple[int, int, int] | None = None  # (route position, target, scheduled completion)
         self._collisions = 0
+        self._taking: dict[int, int] = {}  # epoch of each peer's latest proposal taking a new commitment
 
     @property
     def epoch(self) -> int:
@@ -154,6 +155,7 @@ class PatrolNegotiator:
         """A peer known to be gone (landed, returned home, lost): its last claims no longer block anything."""
         self.known.pop(vehicle, None)
         self._stamps.pop(vehicle, None)
+        self._taking.pop(vehicle, None)
 
     def install(self, plan: PatrolPlan, key: tuple[object, ...]) -> None:
         """Adopt a plan built for ``key``; my slot is joined anew."""
@@ -178,11 +180,23 @@ class PatrolNegotiator:
         self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
         visits: list[Visit] = [situation.committed] if situation.committed is not None else []
+        taking = False
         if self._next is not None:
             _, k, done = self._next
-            visits.append(Visit(target=k, arrive=done - self.problem.t_obs, done=done))
+            travel = self._travel(situation, k)
+            if situation.committed is None and now >= done - self.problem.t_obs - travel:  # due: claim it now
+                visits.append(Visit(target=k, arrive=now + travel, done=now + travel + self.problem.t_obs))
+                taking = True
+            else:
+                visits.append(Visit(target=k, arrive=done - self.problem.t_obs, done=done))
         mine = Itinerary(vehicle=self.vehicle, visits=tuple(visits), committed=situation.committed is not None)
-        return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine))
+        return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine, taking=taking))
+
+    def _travel(self, situation: VehicleSituation, k: int) -> int:
+        start = self._start(self.vehicle, self._now, situation)
+        if start.at == k:
+            return 0
+        return self.problem.leg_steps[start.at][k] if start.at is not None else start.steps_to[k]
 
     def _upcoming(self, now: int, situation: VehicleSituation) -> tuple[int, int, int] | None:
         if self.plan is None:
@@ -207,6 +221,7 @@ class PatrolNegotiator:
             if stamp >= self._stamps.get(prop.vehicle, (-1, -1)):
                 self._stamps[prop.vehicle] = stamp
                 self.known[prop.vehicle] = prop.itinerary
+                self._taking[prop.vehicle] = prop.epoch if prop.taking else -1
         return heard
 
     def _separation(self) -> int:
@@ -215,21 +230,26 @@ class PatrolNegotiator:
         return max(self.problem.t_obs + 1, int(period // 2))
 
     def _beaten(self, target: int, done: int) -> bool:
-        """Does a peer hold a better claim than mine (planned, completing at ``done``) on ``target``?
+        """Does a peer hold a better claim than mine (taking it now, completing at ``done``) on ``target``?
 
-        A peer's commitment to it always wins (whatever its ETA: it may be running
-        late); a peer's planned visit wins when it completes within half a slot
-        period of mine and earlier (then by lower id).
+        A peer's held commitment always wins (whatever its ETA: it may be
+        running late); a peer taking the same target this epoch wins by the
+        earlier completion, then the lower id (both sides apply the same order
+        to the same two claims, so exactly one takes it); a peer's planned visit
+        wins when it completes within half a slot period of mine and earlier.
         """
         sep = self._separation()
-        mine = (1, done, self.vehicle)
+        mine = (done, self.vehicle)
         for vid, it in self.known.items():
             for i, v in enumerate(it.visits):
                 if v.target != target:
                     continue
-                if i == 0 and it.committed:  # a peer flying to it or observing it: never two at once, however late
+                if i == 0 and it.committed:  # held: flying to it or observing it, never two at once
                     return True
-                if abs(v.done - done) < sep and (1, v.done, vid) < mine:
+                if i == 0 and self._taking.get(vid) == self._epoch:
+                    if (v.done, vid) < mine:
+                        return True
+                elif abs(v.done - done) < sep and (v.done, vid) < mine:
                     return True
         return False
 
@@ -249,8 +269,7 @@ class PatrolNegotiator:
             return Done(Outcome(itinerary=kept, complete=complete, replans=0, collisions=0))
         j, k, done = self._next
         pb = self.problem
-        start = self._start(self.vehicle, self._now, sit)
-        travel = 0 if start.at == k else (pb.leg_steps[start.at][k] if start.at is not None else start.steps_to[k])
+        travel = self._travel(sit, k)
         if self._now < done - pb.t_obs - travel:  # early for my slot: hold here
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
             return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0, waiting=True))
