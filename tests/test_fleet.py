@@ -203,7 +203,14 @@ def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None
     before = {v: s["counters"] for v, s in everyone().items()}
     asyncio.run(_publish_garbage(fleet))
     assert all(fleet.agents[v].poll() is None for v in every), "a daemon died of garbage"
-    after = everyone()
+
+    def counted(st: dict[int, dict]) -> bool:
+        return st.keys() == every and all(s["counters"]["dropped_messages"] >= before[v]["dropped_messages"] + 8
+                                          and s["counters"]["rejected_gcs"] > before[v]["rejected_gcs"]
+                                          for v, s in st.items())
+
+    # a loaded machine may still be working through the garbage when the first status answers: poll
+    after = wait_until(lambda: (st := everyone()) if counted(st) else None, 20) or everyone()
     assert set(after) == every, "a daemon stopped answering after the garbage"
     for vid, st in after.items():
         c, b = st["counters"], before[vid]
