@@ -206,7 +206,10 @@ class PatrolNegotiator:
         if nxt is not None and self._pos is not None:
             slot = self.plan.slot(self.vehicle)
             period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
-            if nxt[2] - start.ready - self.problem.t_obs > period:  # far behind or ahead of my slot: join it anew
+            k = nxt[1]
+            travel = 0 if start.at == k else (self.problem.leg_steps[start.at][k] if start.at is not None
+                                              else start.steps_to[k])
+            if nxt[2] - (start.ready + travel + self.problem.t_obs) > period:  # would wait over a slot period: rejoin
                 nxt = next_visit(self.problem, self.plan, start, after=None, slack=self.slack)
         return nxt
 
