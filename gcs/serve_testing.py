@@ -98,6 +98,7 @@ def chromium(profile_dir: Path | None = None) -> Any:
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
+    options.page_load_strategy = "eager"  # DOM ready is enough: the live page never stops working, callers poll it
     profile = profile_dir or Path(tempfile.mkdtemp(prefix="gcs-serve-chromium-"))
     for flag in (*CHROMIUM_FLAGS, f"--user-data-dir={profile}"):
         options.add_argument(flag)
@@ -107,6 +108,16 @@ def chromium(profile_dir: Path | None = None) -> Any:
     if profile_dir is None:
         driver._gcs_profile = profile  # removed by quit()
     return driver
+
+
+def open_page(driver: Any, url: str) -> None:
+    """Navigate to ``url``; a busy renderer that times out the navigation is not an error (the caller polls the DOM)."""
+    from selenium.common.exceptions import TimeoutException
+
+    try:
+        driver.get(url)
+    except TimeoutException:  # chromedriver's 'timed out receiving message from renderer' on a loaded machine
+        pass
 
 
 def quit_browser(driver: Any) -> None:

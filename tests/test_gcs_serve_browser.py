@@ -4,8 +4,8 @@ Everything is read from the page's DOM as an operator would see it: the fleet
 panel's rows, the map's target circles, the confirmation dialog, the message
 line. What the vehicles did is read back with ``gcs status --json``, a separate
 GCS process. Screenshots go to the test's tmp dir; with
-``GCS_SERVE_SCREENSHOT=path`` the map with the fleet flying is also copied
-there (how docs/gcs-serve.png is made).
+``GCS_SERVE_SCREENSHOT=path`` the page after the zone drawn on the map reached
+the fleet is also copied there (how docs/gcs-serve.png is made).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 from agentd.security import generate_keypair
-from gcs.serve_testing import MissingBrowser, ServeProcess, chromium, quit_browser
+from gcs.serve_testing import MissingBrowser, ServeProcess, chromium, open_page, quit_browser
 from sitl.fleet import Fleet
 from sitl.testing import wait_until
 
@@ -116,7 +116,7 @@ def test_live_map_in_a_real_browser(setup) -> None:
 def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> None:
     by = "id"
     opened = time.monotonic()
-    browser.get(srv.url)
+    open_page(browser, srv.url)
     # four vehicles shown, each with a position, then each one seen somewhere else
     first = wait_until(lambda: (r := rows(browser)) and len(r) == 4 and all(v["x"] for v in r.values()) and r, 30, 0.1)
     assert first and sorted(first) == [1, 2, 3, 4], f"vehicles on the page: {rows(browser)}"
@@ -131,8 +131,6 @@ def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> Non
     dropped = wait_until(lambda: [t for t, v in browser.execute_script(TARGETS_JS).items() if v < before[t]], 30, 0.2)
     assert dropped, f"no target's idleness dropped: {before} -> {browser.execute_script(TARGETS_JS)}"
     browser.save_screenshot(str(work / "01-flying.png"))
-    if dest := os.environ.get("GCS_SERVE_SCREENSHOT"):
-        shutil.copyfile(work / "01-flying.png", dest)
 
     # bad input: refused on the page, no dialog, nothing sent
     browser.find_element(by, "draw-nfz").click()
@@ -185,6 +183,8 @@ def live_map_checks(fleet: Fleet, srv: ServeProcess, browser, work: Path) -> Non
     browser.find_element(by, "confirm-ok").click()
     assert wait_until(lambda: "RTL" not in rows(browser)[3]["state"], 10, 0.1), rows(browser)
     browser.save_screenshot(str(work / "04-zone-added.png"))
+    if dest := os.environ.get("GCS_SERVE_SCREENSHOT"):
+        shutil.copyfile(work / "04-zone-added.png", dest)
 
     # a killed vehicle is shown as lost within 2 s
     proc = fleet.agents[4]
