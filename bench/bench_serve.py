@@ -153,6 +153,7 @@ def main() -> int:
     except MissingBrowser as e:
         print(f"bench_serve: {e}", file=sys.stderr)
         return 2
+    load_before = os.getloadavg()[0]  # the machine is shared: the numbers mean little without it
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         mission = work / "mission.yaml"
@@ -196,13 +197,17 @@ def main() -> int:
               "serve_cpu_share": round(serve_cpu, 4), "baseline_watch_cpu_share": round(watch_cpu, 4),
               "baseline_watch_tables_with_16_vehicles": watch_saw,
               "ratio_serve_to_watch": round(serve_cpu / watch_cpu, 2) if watch_cpu > 0 else None,
-              "fleet": "synthetic (one process speaking the vehicle side over Zenoh for 16 vehicles)"}
+              "fleet": "synthetic (one process speaking the vehicle side over Zenoh for 16 vehicles)",
+              "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2),
+                                    "cores": os.cpu_count()}}
     print(f"\n{'measure':44s} {'value':>10s}")
     print(f"{'page load to first live frame, median':44s} {statistics.median(ms):8.0f} ms")
     print(f"{'page load to first live frame, worst':44s} {max(ms):8.0f} ms")
     print(f"{'gcs serve CPU, 16 x 200 at 2 Hz, 1 page':44s} {100 * serve_cpu:8.1f} %")
     print(f"{'baseline: gcs watch --interval 0.5 CPU':44s} {100 * watch_cpu:8.1f} %")
     print(f"{'ratio serve / watch':44s} {result['ratio_serve_to_watch']!s:>10s}")
+    print(f"{'machine load average (1 min), before/after':44s} {load_before:5.1f}/{os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} cores")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.json}")
