@@ -51,6 +51,7 @@ log = logging.getLogger("agentd.agent")
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
 LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a peer flying these is leaving the patrol
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
+FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, acceleration, turn (patrol schedule)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
@@ -277,7 +278,7 @@ class Agent(Inbound, Catchup):
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
         self.negotiator = make_negotiator(b.mission.negotiation.kind, b.problem, self.vid, rng=rng,
                                           max_expansions=self.config.max_expansions, align=PLAN_ALIGN_EPOCHS,
-                                          defer_plans=True)
+                                          margin=b.problem.epoch_steps + FLIGHT_MARGIN_STEPS, defer_plans=True)
         self.driver.negotiator = self.negotiator
         # DSA waits at most the mission's round timeout per round; the patrol exchange may use the whole Planning
         # budget (the verified bound on how long a reaction may take), so a slow link delays it, never stalls it

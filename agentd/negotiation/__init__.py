@@ -15,10 +15,14 @@ __all__ = ["Action", "Done", "DsaNegotiator", "Negotiator", "Outcome", "PatrolNe
 
 
 def make_negotiator(kind: NegotiationKind | str, problem: Problem, vehicle: int, *, rng: random.Random,
-                    max_expansions: int = 48, align: int = 1, defer_plans: bool = False) -> Negotiator:
-    """The mission's negotiator for ``vehicle`` (``defer_plans``: the driver builds patrol plans off-line)."""
+                    max_expansions: int = 48, align: int = 1, margin: int = 0, defer_plans: bool = False) -> Negotiator:
+    """The mission's negotiator for ``vehicle`` (``defer_plans``: the driver builds patrol plans off-line).
+
+    ``align`` and ``margin`` are the patrol's: plans rebuilt on multiples of
+    ``align`` epochs, ``margin`` steps allowed per visit for real flight.
+    """
     kind = NegotiationKind(kind)
     if kind is NegotiationKind.DSA:
         return DsaNegotiator(problem, vehicle, rng=rng, max_expansions=max_expansions)
-    return PatrolNegotiator(problem, vehicle, align=align, builder=None if defer_plans else patrol_build)
+    return PatrolNegotiator(problem, vehicle, align=align, margin=margin, builder=None if defer_plans else patrol_build)
 

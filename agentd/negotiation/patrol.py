@@ -55,6 +55,7 @@ class PlanInputs:
     now: int
     starts: Mapping[int, Start]
     last_obs: tuple[int, ...] = ()  # each target's last observation (shared by the fleet)
+    margin: int = 0  # steps per visit allowed beyond the leg (plan_patrol)
 
 
 Builder = Callable[[Problem, PlanInputs], PatrolPlan]
@@ -62,7 +63,7 @@ Builder = Callable[[Problem, PlanInputs], PatrolPlan]
 
 def build(problem: Problem, inputs: PlanInputs) -> PatrolPlan:
     """Build the plan for ``inputs`` (what the batch simulator calls inline and the daemon off its loop)."""
-    return plan_patrol(problem, inputs.starts, inputs.now, last_obs=inputs.last_obs or None)
+    return plan_patrol(problem, inputs.starts, inputs.now, last_obs=inputs.last_obs or None, margin=inputs.margin)
 
 
 class PatrolNegotiator:
@@ -71,16 +72,17 @@ class PatrolNegotiator:
     kind = "patrol"
     exchanges = 1
 
-    def __init__(self, problem: Problem, vehicle: int, *, align: int = 1, slack: int = 2,
+    def __init__(self, problem: Problem, vehicle: int, *, align: int = 1, slack: int = 2, margin: int = 0,
                  builder: Builder | None = build) -> None:
         if vehicle not in problem.homes:
             raise PlanningError(f"vehicle {vehicle} is not in the mission")
-        if align < 1 or slack < 0:
-            raise PlanningError(f"align must be >= 1 and slack >= 0, got {align}, {slack}")
+        if align < 1 or slack < 0 or margin < 0:
+            raise PlanningError(f"align must be >= 1, slack and margin >= 0, got {align}, {slack}, {margin}")
         self.problem = problem
         self.vehicle = vehicle
         self.align = align
         self.slack = slack
+        self.margin = margin
         self.builder = builder  # None: the driver builds plans itself (``wanted`` / ``install``)
         self.plan: PatrolPlan | None = None
         self.plan_key: tuple[object, ...] | None = None
@@ -141,7 +143,7 @@ class PatrolNegotiator:
             return
         mine = situation if situation.committed is not None else views.get(self.vehicle, situation)
         starts = {v: self._start(v, now, mine if v == self.vehicle else views.get(v)) for v in members}
-        inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=tuple(last_obs))
+        inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=tuple(last_obs), margin=self.margin)
         if self.builder is None:
             self.wanted = inputs
             return

@@ -91,8 +91,8 @@ def _area(rate: float, linear: bool, gap: float) -> float:
     return rate * gap ** 3 / 6.0 if linear else rate * gap * gap / 2.0
 
 
-def _phases(problem: Problem, route: Sequence[int]) -> tuple[list[int], int]:
-    legs, t_obs = problem.leg_steps, problem.t_obs
+def _phases(problem: Problem, route: Sequence[int], margin: int = 0) -> tuple[list[int], int]:
+    legs, t_obs = problem.leg_steps, problem.t_obs + margin  # margin: steps allowed per visit beyond the leg
     phase = [0]
     for a, b in zip(route, route[1:]):
         phase.append(phase[-1] + legs[a][b] + t_obs)
@@ -100,9 +100,10 @@ def _phases(problem: Problem, route: Sequence[int]) -> tuple[list[int], int]:
     return phase, max(1, cycle)
 
 
-def predicted_cost(problem: Problem, route: Sequence[int], n: int, rates: Sequence[tuple[float, bool]]) -> float:
+def predicted_cost(problem: Problem, route: Sequence[int], n: int, rates: Sequence[tuple[float, bool]],
+                   margin: int = 0) -> float:
     """Steady-state mean ECI (per step) of the targets of ``route`` flown by ``n`` evenly spaced vehicles."""
-    phase, cycle = _phases(problem, route)
+    phase, cycle = _phases(problem, route, margin)
     period = cycle / n
     seen: dict[int, list[float]] = {}
     for k, p in zip(route, phase):
@@ -126,21 +127,22 @@ def _tour(problem: Problem, targets: Sequence[int]) -> list[int]:
 
 
 def _allocate(problem: Problem, routes: Sequence[Sequence[int]], n_vehicles: int,
-              rates: Sequence[tuple[float, bool]]) -> tuple[list[int], float]:
+              rates: Sequence[tuple[float, bool]], margin: int) -> tuple[list[int], float]:
     """Vehicles per route (each at least one), added one by one where they lower the prediction most."""
     counts = [1] * len(routes)
-    costs = [predicted_cost(problem, r, 1, rates) for r in routes]
+    costs = [predicted_cost(problem, r, 1, rates, margin) for r in routes]
     for _ in range(n_vehicles - len(routes)):
-        gains = [costs[i] - predicted_cost(problem, r, counts[i] + 1, rates) for i, r in enumerate(routes)]
+        gains = [costs[i] - predicted_cost(problem, r, counts[i] + 1, rates, margin) for i, r in enumerate(routes)]
         best = max(range(len(routes)), key=lambda i: (gains[i], -i))
         counts[best] += 1
         costs[best] -= gains[best]
     return counts, sum(costs)
 
 
-def _extra_visits(problem: Problem, route: list[int], n: int, rates: Sequence[tuple[float, bool]]) -> tuple[list[int], float]:
+def _extra_visits(problem: Problem, route: list[int], n: int, rates: Sequence[tuple[float, bool]],
+                  margin: int) -> tuple[list[int], float]:
     """Insert extra visits of the most likely targets wherever they lower the predicted cost."""
-    best_cost = predicted_cost(problem, route, n, rates)
+    best_cost = predicted_cost(problem, route, n, rates, margin)
     weights = sorted(rates[k][0] for k in set(route))
     median = weights[len(weights) // 2] if weights else 0.0
     heavy = sorted({k for k in route if rates[k][0] >= HEAVY_FACTOR * median > 0},
@@ -152,7 +154,7 @@ def _extra_visits(problem: Problem, route: list[int], n: int, rates: Sequence[tu
                 if route[pos] == k or route[(pos + 1) % len(route)] == k:
                     continue
                 trial = route[:pos + 1] + [k] + route[pos + 1:]
-                cost = predicted_cost(problem, trial, n, rates)
+                cost = predicted_cost(problem, trial, n, rates, margin)
                 if cost < best_cost - 1e-15 and (found is None or cost < found[0]):
                     found = (cost, pos)
             if found is None:
@@ -165,7 +167,8 @@ def _extra_visits(problem: Problem, route: list[int], n: int, rates: Sequence[tu
 _structures: "weakref.WeakKeyDictionary[Problem, dict]" = weakref.WeakKeyDictionary()
 
 
-def structure(problem: Problem, targets: Sequence[int], n_vehicles: int, now: int) -> tuple[list[list[int]], list[int], float]:
+def structure(problem: Problem, targets: Sequence[int], n_vehicles: int, now: int,
+              margin: int = 0) -> tuple[list[list[int]], list[int], float]:
     """The routes, vehicles per route and predicted mean ECI of the best structure found.
 
     A pure function of its arguments, memoised per problem: vehicles simulated
@@ -178,15 +181,15 @@ def structure(problem: Problem, targets: Sequence[int], n_vehicles: int, now: in
         return [], [], 0.0
     rates = eci_rate(problem, now)
     memo = _structures.setdefault(problem, {})
-    key = (tuple(targets), n_vehicles, tuple(rates))
+    key = (tuple(targets), n_vehicles, tuple(rates), margin)
     if key not in memo:
-        memo[key] = _search(problem, targets, n_vehicles, rates)
+        memo[key] = _search(problem, targets, n_vehicles, rates, margin)
     routes, counts, cost = memo[key]
     return [list(r) for r in routes], list(counts), cost
 
 
 def _search(problem: Problem, targets: list[int], n_vehicles: int,
-            rates: Sequence[tuple[float, bool]]) -> tuple[list[list[int]], list[int], float]:
+            rates: Sequence[tuple[float, bool]], margin: int) -> tuple[list[list[int]], list[int], float]:
     base = _tour(problem, targets)
     candidates: list[tuple[float, int, list[list[int]], list[int]]] = []
     legs = problem.leg_steps
@@ -199,8 +202,8 @@ def _search(problem: Problem, targets: list[int], n_vehicles: int,
             pieces = [base[cuts[i] + 1:cuts[i + 1] + 1] for i in range(m - 1)]
             pieces.append(base[cuts[-1] + 1:] + base[:cuts[0] + 1])
             routes = [_tour(problem, p) for p in pieces if p]
-        counts, cost = _allocate(problem, routes, n_vehicles, rates)
-        improved = [_extra_visits(problem, list(r), c, rates) for r, c in zip(routes, counts)]
+        counts, cost = _allocate(problem, routes, n_vehicles, rates, margin)
+        improved = [_extra_visits(problem, list(r), c, rates, margin) for r, c in zip(routes, counts)]
         routes = [r for r, _ in improved]
         cost = sum(c for _, c in improved)
         candidates.append((cost, m, routes, counts))
@@ -242,15 +245,21 @@ def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], since: S
 
 
 def plan_patrol(problem: Problem, starts: Mapping[int, Start], now: int,
-                targets: Sequence[int] | None = None, last_obs: Sequence[int] | None = None) -> PatrolPlan:
+                targets: Sequence[int] | None = None, last_obs: Sequence[int] | None = None,
+                margin: int = 0) -> PatrolPlan:
     """The whole fleet's patrol from the vehicles' ``starts`` (deterministic: same inputs, same plan).
 
     ``last_obs`` (each target's last observation step, shared by the fleet)
     lets the slots be placed so that the longest-neglected targets come first.
+    ``margin`` steps per visit beyond the leg and the observation are planned
+    for what flight does not model: a real autopilot's upload, acceleration and
+    turn, and departures that wait for the next decision epoch (0 in the batch
+    simulator, whose flight is exact).
     """
     since = list(last_obs) if last_obs is not None else [now] * problem.n
     vids = sorted(starts)
-    routes, counts, predicted = structure(problem, range(problem.n) if targets is None else targets, len(vids), now)
+    routes, counts, predicted = structure(problem, range(problem.n) if targets is None else targets, len(vids), now,
+                                          margin)
     rates = eci_rate(problem, now)
     # vehicles to routes: repeatedly the closest (vehicle, route) pair whose route still needs vehicles
     need = list(counts)
@@ -272,7 +281,7 @@ def plan_patrol(problem: Problem, starts: Mapping[int, Start], now: int,
         free.remove(v)
     groups = []
     for route, vs in zip(routes, members):
-        phase, cycle = _phases(problem, route)
+        phase, cycle = _phases(problem, route, margin)
         n = len(vs)
         period = max(1, cycle // n)
         tries = sorted({now + (i * period) // ORIGIN_GRID for i in range(min(ORIGIN_GRID, period))})
