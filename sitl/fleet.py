@@ -2,13 +2,21 @@
 
 Used by ``make demo``, the multi-process fleet tests and the benchmarks. Every
 process gets the same clock epoch and speedup; daemon ``i`` listens for Zenoh
-peers on ``tcp/127.0.0.1:<zenoh_base + i>`` and connects to all the others
-(peer to peer, multicast scouting off, no router). MAVLink ports are the
+peers on ``tcp/127.0.0.1:<zenoh_base + i>`` and connects to every lower id
+(so each pair is linked once, peer to peer, no gossip, no router). MAVLink ports are the
 PX4-style defaults derived from the id. Logs go to ``workdir/logs``.
+
+With ``netns`` (a :class:`sitl.netns.Netns` already open) each vehicle's sitl
+and agentd run inside that vehicle's namespace instead: Zenoh listens on the
+namespace's bridge address (port :data:`NETNS_ZENOH_PORT`) and connects to the
+peers' addresses, MAVLink stays on the namespace's own loopback with the
+PX4-style ports, and status queries go out from the GCS namespace.
 """
 
 from __future__ import annotations
 
+import asyncio
+import json
 import os
 import signal
 import socket
@@ -17,6 +25,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sitl.netns import Netns
+
+NETNS_ZENOH_PORT = 7447
 
 
 def free_port_base(count: int, start: int = 17400, stop: int = 30000) -> int:
@@ -74,29 +88,34 @@ class Fleet:
     trusted_keys: Path | None = None
     default_ports: bool = False  # True: PX4-style 14580+N / 14540+N; False: free ports picked at start
     mav_ports: dict[int, tuple[int, int]] = field(default_factory=dict)  # vid -> (sitl port, onboard port)
+    netns: "Netns | None" = None  # each vehicle in its own namespace (see the module docstring)
     sitl: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
     agents: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
         (self.workdir / "logs").mkdir(exist_ok=True)
-        if not self.zenoh_base:
+        if not self.zenoh_base and self.netns is None:
             self.zenoh_base = free_port_base(max(self.vehicles) + 1)
         if not self.mav_ports:
-            if self.default_ports:
+            if self.default_ports or self.netns is not None:  # a namespace has a loopback of its own
                 self.mav_ports = {v: (14580 + v, 14540 + v) for v in self.vehicles}
             else:
                 ports = free_udp_ports(2 * len(self.vehicles))
                 self.mav_ports = {v: (ports[2 * i], ports[2 * i + 1]) for i, v in enumerate(self.vehicles)}
 
     def endpoint(self, vid: int) -> str:
+        if self.netns is not None:
+            return f"tcp/{self.netns.addr(vid)}:{NETNS_ZENOH_PORT}"
         return f"tcp/127.0.0.1:{self.zenoh_base + vid}"
 
     def state_dir(self, vid: int) -> Path:
         return self.workdir / f"state-{vid}"
 
-    def _spawn(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+    def _spawn(self, name: str, argv: list[str], vid: int | None = None) -> subprocess.Popen[bytes]:
         log = open(self.workdir / "logs" / f"{name}.log", "ab")
+        if self.netns is not None and vid is not None:
+            argv = self.netns.exec_argv(vid, argv)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                 start_new_session=True)
@@ -105,11 +124,13 @@ class Fleet:
         argv = [sys.executable, "-m", "sitl.cli", "--id", str(vid), "--mission", str(self.mission),
                 "--speedup", str(self.speedup), "--clock-epoch", repr(self.clock_epoch),
                 "--port", str(self.mav_ports[vid][0]), "--onboard-port", str(self.mav_ports[vid][1]), *self.sitl_args]
-        self.sitl[vid] = self._spawn(f"sitl-{vid}", argv)
+        self.sitl[vid] = self._spawn(f"sitl-{vid}", argv, vid)
 
     def start_agent(self, vid: int, *, with_mission: bool = True) -> None:
         """Start daemon ``vid``; ``with_mission=False`` leaves it to its state dir (or its peers)."""
-        peers = [a for v in self.vehicles if v != vid for a in ("--connect", self.endpoint(v))]
+        # Each pair is dialed from one side only (the higher id dials the lower): two links in one Zenoh
+        # transport keep a peer across a cut "alive" ~10 s instead of one lease (zenoh_transport).
+        peers = [a for v in self.vehicles if v < vid for a in ("--connect", self.endpoint(v))]
         mission = ["--mission", str(self.mission)] if with_mission else []
         argv = [sys.executable, "-m", "agentd.cli", "--id", str(vid), "--fleet", self.fleet, *mission,
                 "--state-dir", str(self.state_dir(vid)),
@@ -118,7 +139,7 @@ class Fleet:
                 "--listen", self.endpoint(vid), *peers, *self.common_agentd_args, *self.agentd_args.get(vid, [])]
         if self.trusted_keys is not None:
             argv += ["--trusted-keys", str(self.trusted_keys)]
-        self.agents[vid] = self._spawn(f"agentd-{vid}", argv)
+        self.agents[vid] = self._spawn(f"agentd-{vid}", argv, vid)
 
     def start(self) -> "Fleet":
         for vid in self.vehicles:
@@ -171,6 +192,8 @@ class Fleet:
 
 async def query_status(fleet: "Fleet", *, timeout: float = 1.0) -> dict[int, dict]:  # type: ignore[type-arg]
     """Ask every daemon of ``fleet`` for its status over Zenoh (a client-side peer session)."""
+    if fleet.netns is not None:
+        return await asyncio.to_thread(_query_status_netns, fleet, timeout)
     from agentd import wire
     from agentd.transport.keys import Keys
     from agentd.transport.zenoh_transport import ZenohTransport, make_config
@@ -187,3 +210,18 @@ async def query_status(fleet: "Fleet", *, timeout: float = 1.0) -> dict[int, dic
         if isinstance(msg, wire.StatusReply):
             out[msg.vehicle] = msg.status
     return out
+
+
+def _query_status_netns(fleet: "Fleet", timeout: float) -> dict[int, dict]:  # type: ignore[type-arg]
+    """``gcs status --json`` run in the GCS namespace (the test process cannot reach the bridge)."""
+    assert fleet.netns is not None
+    connect = [a for v in fleet.vehicles for a in ("--connect", fleet.endpoint(v))]
+    argv = fleet.netns.exec_argv("gcs", [sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, *connect,
+                                         "status", "--json", "--timeout", str(timeout)])
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout + 30)
+    if r.returncode != 0:
+        return {}
+    try:
+        return {int(s["vehicle"]): s for s in json.loads(r.stdout) if isinstance(s, dict) and "vehicle" in s}
+    except (ValueError, TypeError):
+        return {}

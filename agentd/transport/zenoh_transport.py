@@ -15,9 +15,19 @@ loop: ``await query(...)`` never blocks the loop either.
 If the loop falls behind, at most ``max_pending`` samples wait for it; the rest
 are dropped and counted (``overflow_dropped``) rather than queued without bound.
 
-Configuration: peer mode, no router, multicast scouting off unless a config
-file turns it on, and endpoints from the file or from arguments (see
+Configuration: peer mode, no router, multicast scouting and gossip off unless a
+config file turns them on, and endpoints from the file or from arguments (see
 :func:`make_config` and deploy/zenoh/).
+
+Why gossip is off and each pair of peers must be dialed from one side only:
+when both ends of a pair dial each other (two ``--connect``s, or gossip's
+autoconnect racing an explicit connect) Zenoh puts both TCP links into one
+transport; at a cut the lease expires on one of them and the transport lives on
+through the other until that one dies too, which took ~10 s. A peer across a
+cut then stayed "alive" that long although the lease is 1 s. With one link per
+pair it is dropped after one lease (measured in namespaces: 0.8-1.1 s), and a
+short connect retry period lets the dialing side re-link within about a second
+of a heal.
 """
 
 from __future__ import annotations
@@ -40,6 +50,7 @@ from agentd.transport.keys import check_keyexpr, is_concrete
 log = logging.getLogger("agentd.transport")
 
 DEFAULT_LEASE_MS = 1000  # a silent peer's tokens vanish within about a lease
+RETRY_MS = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}  # re-dial after a heal
 MAX_PUBLISHERS = 64
 
 
@@ -48,8 +59,9 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
                 acl_file: str | os.PathLike[str] | None = None) -> zenoh.Config:
     """A Zenoh config: the file (if any), then our defaults for what it leaves unset, then the arguments.
 
-    Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false`` and, without a file, listening on
-    ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
+    Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false``, ``scouting/gossip/enabled: false``
+    (one link per pair of peers: see the module docstring), a connect retry of at most 1 s and, without a
+    file, listening on ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
     file's endpoints when given. ``acl_file`` holds an ``access_control`` block (see
     :mod:`agentd.transport.acl`) that replaces the file's.
     """
@@ -59,6 +71,10 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
             config.insert_json5("mode", '"peer"')
         if config_value(config, "scouting/multicast/enabled") is None:
             config.insert_json5("scouting/multicast/enabled", "false")
+        if config_value(config, "scouting/gossip/enabled") is None:
+            config.insert_json5("scouting/gossip/enabled", "false")
+        if config_value(config, "connect/retry") is None:
+            config.insert_json5("connect/retry", json.dumps(RETRY_MS))
         if config_file is None:
             config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
             lease_ms = DEFAULT_LEASE_MS if lease_ms is None else lease_ms
