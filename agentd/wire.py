@@ -26,7 +26,7 @@ altitudes metres, fuel in the mission's fuel units.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import Any, ClassVar, Literal, Mapping
 
 import msgpack  # type: ignore[import-untyped]
@@ -123,6 +123,23 @@ def _sender(v: Any) -> int | str:
     return _str("from", v)
 
 
+MAX_ECHO = 64  # peers echoed in one state
+
+
+def _echo_in(v: Any) -> tuple[tuple[int, float, float], ...]:
+    if not isinstance(v, (tuple, list)) or len(v) > MAX_ECHO:
+        raise ValueError(f"echo must be a list of at most {MAX_ECHO} [vehicle, t, held] triples")
+    out = []
+    for i, e in enumerate(v):
+        if not isinstance(e, (tuple, list)) or len(e) != 3:
+            raise ValueError(f"echo[{i}] must be a [vehicle, t, held] triple")
+        held = _num(f"echo[{i}].held", e[2])
+        if held < 0:
+            raise ValueError(f"echo[{i}].held must be >= 0, got {held}")
+        out.append((_int(f"echo[{i}].vehicle", e[0]), _num(f"echo[{i}].t", e[1]), held))
+    return tuple(out)
+
+
 def _set(obj: object, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
 
@@ -207,10 +224,13 @@ class VehicleState:
     epoch: int
     revision: int | None  # the mission revision flown; None while the vehicle has no mission
     constraints: str  # digest of the zones added in flight to that revision ("" when none)
+    # Per peer (vehicle, its last state's t, seconds we held it): the peer gets its round trip (daemon/links.py).
+    echo: tuple[tuple[int, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _set(self, "t", _num("t", self.t))
+        _set(self, "echo", _echo_in(self.echo))
         if self.revision is not None:
             _int("revision", self.revision)
         _digest("constraints", self.constraints)
@@ -372,14 +392,15 @@ def from_body(type_: str, body: Any) -> Message:
     if not isinstance(body, dict):
         raise MessageRejected("bad_field", f"{type_}: body must be a map")
     names = [f.name for f in fields(cls)]
-    missing = [n for n in names if n not in body]
+    optional = {f.name for f in fields(cls) if f.default is not MISSING or f.default_factory is not MISSING}
+    missing = [n for n in names if n not in body and n not in optional]  # an older sender may omit optional ones
     extra = sorted(str(k) for k in body if k not in names)
     if missing:
         raise MessageRejected("bad_field", f"{type_}: missing field(s) {', '.join(missing)}")
     if extra:
         raise MessageRejected("bad_field", f"{type_}: unexpected field(s) {', '.join(extra)}")
     try:
-        kwargs = {n: _CONVERT_IN[n](body[n]) if n in _CONVERT_IN else body[n] for n in names}
+        kwargs = {n: _CONVERT_IN[n](body[n]) if n in _CONVERT_IN else body[n] for n in names if n in body}
         message: Message = cls(**kwargs)
         return message
     except (ValueError, TypeError) as e:

@@ -3,7 +3,8 @@
 The status dict is what ``agentd`` answers on ``uav/<fleet>/v/<id>/status``:
 vehicle, t, mission, revision, position, alt, fuel, mode, active_intention,
 epoch, committed, itinerary, counters {deadline_misses, dropped_messages,
-rounds_timed_out, ...}, peers_alive, failures, link_ok, recalled, low_fuel, ...
+rounds_timed_out, incomplete, ...}, peers_alive, links {peer: {delay_ms_p99,
+rtt_ms_p50, ...}}, stalled, failures, link_ok, recalled, low_fuel, ...
 Nothing here trusts a field to exist or to have the expected type.
 """
 
@@ -48,8 +49,20 @@ def _position(s: Status) -> str:
     return text + (f" @{_num(alt, '{:.0f}')}m" if isinstance(alt, (int, float)) and not isinstance(alt, bool) else "")
 
 
+def _worst(s: Status, field: str) -> str:
+    """The worst ``field`` (ms) over the vehicle's peer links: what a stalled negotiation waits for."""
+    links = s.get("links")
+    if not isinstance(links, Mapping):
+        return MISSING
+    values = [v.get(field) for v in links.values() if isinstance(v, Mapping)]
+    nums = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+    return f"{max(nums):.0f}ms" if nums else MISSING
+
+
 def _flags(s: Status) -> str:
     flags = []
+    if s.get("stalled") is True:
+        flags.append("STALLED")
     if s.get("recalled") is True:
         flags.append("RTL")
     if s.get("low_fuel") is True:
@@ -81,6 +94,9 @@ COLUMNS: tuple[tuple[str, Callable[[Status], str]], ...] = (
     ("DL-MISSES", _counter("deadline_misses")),
     ("DROPPED", _counter("dropped_messages")),
     ("RND-TIMEOUTS", _counter("rounds_timed_out")),
+    ("INCOMPLETE", _counter("incomplete")),
+    ("LINK", lambda s: _worst(s, "delay_ms_p99")),  # worst one-way delay p99 over the peers
+    ("RTT", lambda s: _worst(s, "rtt_ms_p50")),  # worst median round trip over the peers
     ("ZONES", _zones),
     ("FLAGS", _flags),
 )

@@ -28,6 +28,7 @@ from agentd.daemon.catchup import Catchup
 from agentd.daemon.config import DaemonConfig
 from agentd.daemon.flight import FlightDirector, safe_path
 from agentd.daemon.inbound import Inbound
+from agentd.daemon.links import LinkMonitor
 from agentd.daemon.intentions import Broker, Planning, Reactive, SafePath
 from agentd.daemon.library import Library
 from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, percentiles, to_wire
@@ -75,6 +76,7 @@ class Agent(Inbound, Catchup):
                                         round_timeout=config.round_timeout_s or 0.2, plan_cut=config.plan_cut_s,
                                         slowdown_s=config.planner_slowdown_s)
         self.flight = FlightDirector(autopilot, clock, altitude_m=0.0, speed_mps=1.0, on_observed=self._observed)
+        self.links = LinkMonitor(clock.speedup)  # per-peer delay and round trip, fed by inbound.py
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
@@ -243,7 +245,7 @@ class Agent(Inbound, Catchup):
                                     fuel=b.fuel if b.fuel is not None else 0.0, mode=b.mode,
                                     intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch,
                                     revision=b.revision if b.mission is not None else None,
-                                    constraints=self.constraints_digest())
+                                    constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()))
             await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
 
     async def _persist_loop(self) -> None:
@@ -468,6 +470,7 @@ class Agent(Inbound, Catchup):
             "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == 16] if leg else [],
             "mavlink_target": leg.target if leg else None,
             "peers_alive": sorted(b.alive_peers()),
+            "links": self.links.snapshot(self.clock.now()),
             "failures": sorted(b.failures),
             "link_ok": self.autopilot.link_ok,
             "recalled": b.recalled,

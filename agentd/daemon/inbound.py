@@ -44,6 +44,7 @@ class Inbound:
         msg = self._decoded(payload, wire.Proposal, "proposal", info.vehicle if info is not None else -1)
         if msg is None or msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
             return
+        self.links.heard(msg.vehicle, msg.sent_at, self.clock.now())
         if msg.revision != self.beliefs.revision:
             self.counters["revision_mismatch"] += 1
             return
@@ -78,6 +79,7 @@ class Inbound:
     def _on_state(self: "Agent", key: str, payload: bytes) -> None:
         msg = self._decoded(payload, wire.VehicleState, "state")
         if msg is not None and msg.vehicle != self.vid:
+            self.links.state(msg.vehicle, msg.t, self.clock.now(), msg.echo, self.vid)
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
 
