@@ -133,7 +133,7 @@ def config_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
         except KeyError:
             parser.error(f"--mission {args.mission}: no vehicle {args.id} in its vehicles list")
         origin = GeoPoint(lat=mission.origin.lat, lon=mission.origin.lon, alt=mission.origin.alt)
-        speed, altitude = mission.v0, mission.altitude_m
+        speed, altitude = mission.v0, mission.altitude_of(args.id)  # its own layer, as agentd flies it
         capacity, burn = mission.fuel.capacity, mission.fuel.burn_per_m
     if args.home is not None:
         origin, home = GeoPoint(lat=args.home[0], lon=args.home[1], alt=args.home[2]), (0.0, 0.0)

@@ -275,7 +275,7 @@ class Agent(Inbound, Catchup):
         self.driver.negotiator = self.negotiator
         self.driver.round_timeout = self.config.round_timeout_s or b.mission.dsa.round_timeout_s
         self.autopilot.origin = b.mission.origin
-        self.flight.altitude_m = b.mission.altitude_m
+        self.flight.altitude_m = b.mission.altitude_of(self.vid)  # its own layer: no two aircraft at one altitude
         self.flight.speed_mps = b.mission.v0
         self.autopilot.fuel_capacity = b.mission.fuel.capacity
         log.info("mission.accepted name=%s revision=%d targets=%d", b.mission.name, b.revision, b.problem.n)

@@ -195,6 +195,12 @@ class Mission:
     goal: GoalConfig
     nfz_margin_m: float = 0.0  # metres every path keeps from every no-fly zone
     planner: PlannerConfig = PlannerConfig()
+    altitude_step_m: float = 5.0  # vertical separation between the vehicles' layers
+
+    def altitude_of(self, vehicle_id: int) -> float:
+        """The cruise altitude of ``vehicle_id``: its own layer, ``altitude_m`` + index in ``vehicles`` × step."""
+        index = next((i for i, v in enumerate(self.vehicles) if v.id == vehicle_id), 0)
+        return self.altitude_m + index * self.altitude_step_m
 
     def target(self, target_id: str) -> Target:
         for t in self.targets:

@@ -43,10 +43,11 @@ from agentd.model.mission import (
 
 REQUIRED = ("name", "origin", "roi", "targets", "vehicles", "v0")
 OPTIONAL = (
-    "revision", "altitude_m", "roi_holes", "no_fly_zones", "threats", "nfz_margin_m",
+    "revision", "altitude_m", "altitude_step_m", "roi_holes", "no_fly_zones", "threats", "nfz_margin_m",
     "t_obs", "step_s", "t_w", "epoch_s", "beta", "dsa", "planner", "fuel", "goal",
 )  # fmt: skip
 DEFAULT_T_W_STEPS = 60
+MAX_ALTITUDE_STEP_M = 100.0  # metres between two vehicles' layers; more is a typo, not a separation
 T = TypeVar("T")
 
 
@@ -107,6 +108,7 @@ def parse_mission(data: object, *, source: str) -> Mission:
         fuel=_fuel(r, d.get("fuel", {})),
         goal=_goal(r, d.get("goal", {})),
         nfz_margin_m=r.number(d.get("nfz_margin_m", 0.0), "nfz_margin_m", low=0),
+        altitude_step_m=r.number(d.get("altitude_step_m", 5.0), "altitude_step_m", low=0, high=MAX_ALTITUDE_STEP_M),
     )
     _check_placement(r, mission)
     return mission
@@ -137,6 +139,7 @@ def mission_to_dict(m: Mission) -> dict[str, Any]:
         "no_fly_zones": [{"id": z.id, "polygon": pts(z.polygon)} for z in m.no_fly_zones],
         "threats": [{"id": t.id, "polygon": pts(t.polygon), "penalty": t.penalty} for t in m.threats],
         "nfz_margin_m": m.nfz_margin_m,
+        "altitude_step_m": m.altitude_step_m,
         "vehicles": [{"id": v.id, "home": list(v.home)} for v in m.vehicles],
         "t_obs": m.t_obs,
         "v0": m.v0,
