@@ -172,8 +172,11 @@ class Proposal:
     itinerary: tuple[Visit, ...]
     utility: float
     sent_at: float
+    taking: bool = False  # patrol: the first visit is being taken as a new commitment this epoch
 
     def __post_init__(self) -> None:
+        if not isinstance(self.taking, bool):
+            raise ValueError(f"taking must be a boolean, got {type(self.taking).__name__}")
         _int("vehicle", self.vehicle)
         _int("epoch", self.epoch)
         _int("round", self.round)
