@@ -119,3 +119,33 @@ def test_the_mission_chooses_the_negotiator() -> None:
         make_negotiator("auction", pb, 1, rng=random.Random(0))
     with pytest.raises(PlanningError):
         PatrolNegotiator(pb, 99)
+
+
+def test_two_vehicles_taking_one_target_in_one_epoch_leave_it_to_exactly_one() -> None:
+    """Plans that disagree (each thinks it alone flies the route) still give one commitment when both hear each other."""
+    from agentd.planning.itinerary import VehicleSituation
+    from agentd.planning.patrol import Group, PatrolPlan, _phases
+
+    pb = paper_problem(4)
+    route = (0, 1, 2)
+    phase, cycle = _phases(pb, route)
+    negs = {}
+    for vid in (1, 2):
+        neg = PatrolNegotiator(pb, vid, builder=None)
+        plan = PatrolPlan(groups=(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(vid,), origin=0),),
+                          predicted=0.0)
+        neg.install(plan, ("disagreeing", vid))
+        negs[vid] = neg
+    home = pb.homes[1]
+    for now in range(cycle):  # both wait for their (identical) slot, then are due in the same epoch
+        sends = {vid: n.begin(epoch=now, now=now, situation=VehicleSituation(vehicle=vid, position=home, fuel=100.0),
+                              previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2})) for vid, n in negs.items()}
+        if any(s.proposal.taking for s in sends.values()):
+            break
+        for vid, n in negs.items():
+            assert n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome.waiting
+    assert all(s.proposal.taking for s in sends.values())  # both due at once, for the same target
+    assert len({s.proposal.itinerary.visits[0].target for s in sends.values()}) == 1
+    outcomes = {vid: n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome
+                for vid, n in negs.items()}
+    assert sorted(o.itinerary.committed for o in outcomes.values()) == [False, True]
