@@ -39,9 +39,12 @@ pytestmark = [pytest.mark.field_links, pytest.mark.fleet,
 MISSION = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
 VEHICLES = [1, 2, 3, 4]
 SPEEDUP = 5.0  # the demo's, and the measurements
-WINDOW_S = 30.0  # wall seconds measured per condition (150 mission s at x5: longer than STARVE_S)
+WINDOW_S = 36.0  # wall seconds measured per condition (180 mission s at x5: longer than STARVE_S)
 MIN_OBS_PER_MIN = 25.0  # about half the clean rate: "keeps observing", not "unharmed"
-STARVE_S = 110.0  # mission s (22 wall s): longest a target may go unobserved; clean runs show 30-85
+# mission s (30 wall s): longest a target may go unobserved. The patrol plan of the example mission gives its
+# least likely targets planned gaps of up to 61 s once the tower gets busier at 300 s (and re-plans then);
+# the bound allows one re-plan's transient on top: about 2.5x the longest planned gap.
+STARVE_S = 150.0
 NEEDS_PIPELINE = pytest.mark.xfail(strict=False, reason="needs the pipelined negotiator")
 
 
