@@ -20,12 +20,30 @@ class MissionError(AgentError):
     (for example ``targets[3].position``) and the message says what was expected.
     """
 
-    def __init__(self, message: str, *, source: str = "<mission>", path: str = "") -> None:
+    def __init__(self, message: str, *, source: str = "<mission>", path: str = "", line: int | None = None) -> None:
         self.source = source
         self.path = path
         self.detail = message
-        where = f"{source}: {path}: " if path else f"{source}: "
-        super().__init__(where + message)
+        self.line = line
+        self.problems: tuple[MissionError, ...] = (self,)
+        where = f"{source}:{line}: " if line else f"{source}: "
+        super().__init__(where + (f"{path}: " if path else "") + message)
+
+
+class MissionErrors(MissionError):
+    """Several problems in one template, all reported at once (``problems``, in file order).
+
+    ``source``, ``path``, ``detail`` and ``line`` are those of the first problem;
+    the text has one line per problem, then how many more were not listed.
+    """
+
+    def __init__(self, problems: list[MissionError], *, suppressed: int = 0) -> None:
+        first = problems[0]
+        super().__init__(first.detail, source=first.source, path=first.path, line=first.line)
+        self.problems = tuple(problems)
+        self.suppressed = suppressed
+        more = f"\n({suppressed} more problems not listed)" if suppressed else ""
+        self.args = (f"{len(problems) + suppressed} problems:\n" + "\n".join(str(p) for p in problems) + more,)
 
 
 class UnreachableError(MissionError):
@@ -38,3 +56,15 @@ class PeerProtocolError(AgentError):
 
 class PlanningError(AgentError):
     """The planning core was called with inputs that break its contract."""
+
+
+class UnreachableErrors(MissionErrors, UnreachableError):
+    """Several problems, every one an ``UnreachableError``."""
+
+
+def mission_errors(problems: list[MissionError], *, suppressed: int = 0) -> MissionError:
+    """The one error to raise for ``problems`` (in file order): itself if alone, else all of them."""
+    if len(problems) == 1 and not suppressed:
+        return problems[0]
+    unreachable = all(isinstance(p, UnreachableError) for p in problems)
+    return (UnreachableErrors if unreachable else MissionErrors)(problems, suppressed=suppressed)

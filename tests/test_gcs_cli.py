@@ -111,7 +111,8 @@ def test_bad_yaml_exits_2_names_file_and_path_and_sends_nothing(tmp_path, key, c
     g, (rc, _) = on_ground(go)
     err = capsys.readouterr().err
     assert rc == 2
-    assert f"{bad}: targets[0].position" in err and "expected" in err
+    line = 1 + EXAMPLE.read_text().split("position: [200, 150]")[0].count("\n")
+    assert f"{bad}:{line}: targets[0].position[1]: expected a number" in err
     assert g.opened == 0 and g.heard == []
 
 

@@ -11,16 +11,16 @@ docs/MISSION.md.
 from __future__ import annotations
 
 import os
-import re
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
-import yaml
 from shapely.geometry import Point as ShapelyPoint, Polygon as ShapelyPolygon
 from shapely.validation import explain_validity
 
 from agentd.errors import MissionError, UnreachableError
-from agentd.model._schema import Reader, join
+from agentd.model._schema import MAX_NAME_CHARS, Reader, _Skip, describe, join
+from agentd.model._yaml import read_document, read_file
 from agentd.model.geometry import EPSILON, Geometry
 from agentd.model.mission import (
     CostModel,
@@ -49,67 +49,129 @@ OPTIONAL = (
 DEFAULT_T_W_STEPS = 60
 T = TypeVar("T")
 
+# Bounds of what is plausible (docs/MISSION.md, "Bounds"): past them a value is a typo or an attack,
+# and the planner would build tables or geometry sized by it.
+MAX_TARGETS = 500
+MAX_VEHICLES = 255  # ids are MAVLink system ids, one byte
+MAX_ZONES = 200  # in no_fly_zones, in threats and in roi_holes, each
+MAX_TOTAL_POINTS = 5_000  # vertices of every polygon together: the visibility graph grows with them
+MAX_RATE_PIECES = 100
+MAX_SPEED_MPS = 100.0  # 360 km/h: faster than any surveillance UAV
+MAX_ALTITUDE_M = 10_000.0
+MAX_STEP_S = 60.0
+MAX_WINDOW_STEPS = 3_600  # the planner's tables are sized by the window in steps
+MAX_MISSION_S = 30 * 86_400.0  # p_e pieces start within 30 days
+MAX_N_NEG = 50
+MAX_WEIGHT = 1e6  # costs, penalties, goal weights, fuel burn
+MAX_FUEL = 1e12
+MAX_REVISION = 2**53 - 1  # exact in a double (JSON, msgpack floats); the GCS uses milliseconds since 1970
+
 
 def load_mission(path: str | os.PathLike[str]) -> Mission:
-    """Read, parse and validate the mission template at ``path``."""
+    """Read, parse and validate the mission template at ``path`` (every problem in one MissionError)."""
     source = os.fspath(path)
-    try:
-        with open(source, encoding="utf-8") as f:
-            data = yaml.load(f, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-    except (OSError, UnicodeDecodeError) as e:
-        raise MissionError(f"cannot read the mission template: {e.strerror or e}", source=source) from e
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or str(e)
-        raise MissionError(f"invalid YAML{where}: {problem}", source=source) from e
-    return parse_mission(data, source=source)
+    data, lines = read_document(read_file(source), source)
+    return parse_mission(data, source=source, lines=lines)
 
 
-def parse_mission(data: object, *, source: str) -> Mission:
-    """Validate plain data (as from YAML or msgpack) into a ``Mission``."""
-    r = Reader(source)
-    d = r.mapping(data, "", required=REQUIRED, optional=OPTIONAL)
-    step_s = r.number(d.get("step_s", 1.0), "step_s", low=0, low_open=True)
-    t_w = _multiple(r, d.get("t_w", DEFAULT_T_W_STEPS * step_s), "t_w", step_s, positive=True)
-    epoch_s = _multiple(r, d.get("epoch_s", step_s), "epoch_s", step_s, positive=True)
-    if t_w < epoch_s:
-        r.fail("t_w", f"expected a planning window at least one epoch long (epoch_s = {epoch_s:g} s), got {t_w:g}")
-    roi = r.polygon(d["roi"], "roi")
-    holes = _each(r, d, "roi_holes", r.polygon)
-    _check_holes(r, roi, holes)
-    no_fly_zones = _each(r, d, "no_fly_zones", lambda v, p: _no_fly_zone(r, v, p))
-    threats = _each(r, d, "threats", lambda v, p: _threat(r, v, p))
-    _unique(r, [("no_fly_zones", z.id) for z in no_fly_zones] + [("threats", t.id) for t in threats], "zone")
-    targets = _each(r, d, "targets", lambda v, p: _target(r, v, p, step_s), min_len=1, what="target")
-    _unique(r, [("targets", t.id) for t in targets], "target")
-    vehicles = _each(r, d, "vehicles", lambda v, p: _vehicle(r, v, p), min_len=1, what="vehicle")
-    _unique(r, [("vehicles", v.id) for v in vehicles], "vehicle")
-    mission = Mission(
-        name=r.string(d["name"], "name"),
-        revision=r.integer(d.get("revision", 0), "revision", low=0),
-        origin=_origin(r, d["origin"]),
-        altitude_m=r.number(d.get("altitude_m", 50.0), "altitude_m", low=0, low_open=True),
-        roi=roi,
-        roi_holes=holes,
-        targets=targets,
-        no_fly_zones=no_fly_zones,
-        threats=threats,
-        vehicles=vehicles,
-        t_obs=_multiple(r, d.get("t_obs", step_s), "t_obs", step_s, positive=False),
-        v0=r.number(d["v0"], "v0", low=0, low_open=True),
-        step_s=step_s,
-        t_w=t_w,
-        epoch_s=epoch_s,
-        beta=r.number(d.get("beta", 0.8), "beta", low=0, low_open=True, high=1),
-        dsa=_dsa(r, d.get("dsa", {})),
-        planner=_planner(r, d.get("planner", {})),
-        fuel=_fuel(r, d.get("fuel", {})),
-        goal=_goal(r, d.get("goal", {})),
-        nfz_margin_m=r.number(d.get("nfz_margin_m", 0.0), "nfz_margin_m", low=0),
-    )
-    _check_placement(r, mission)
+def parse_mission(data: object, *, source: str, lines: Mapping[str, int] | None = None) -> Mission:
+    """Validate plain data (as from YAML or msgpack) into a ``Mission``; ``lines`` maps field paths to lines."""
+    r = Reader(source, lines)
+    mission = r.run(lambda: _mission(r, data))
+    r.run(lambda: _check_placement(r, mission))  # the map needs valid shapes: only once they all are
     return mission
+
+
+def _mission(r: Reader, data: object) -> Mission:
+    d = r.mapping(data, "", required=REQUIRED, optional=OPTIONAL)
+    g = r.guard
+    step_s = g(lambda: r.number(d.get("step_s", 1.0), "step_s", low=0, low_open=True, high=MAX_STEP_S), None)
+    step = step_s or 1.0
+    t_w = g(lambda: _multiple(r, d.get("t_w", DEFAULT_T_W_STEPS * step), "t_w", step_s, positive=True,
+                              high=MAX_WINDOW_STEPS * step), None)
+    epoch_s = g(lambda: _multiple(r, d.get("epoch_s", step), "epoch_s", step_s, positive=True), None)
+    t_obs = g(lambda: _multiple(r, d.get("t_obs", step), "t_obs", step_s, positive=False), None)
+    v0 = g(lambda: r.number(d["v0"], "v0", low=0, low_open=True, high=MAX_SPEED_MPS), None)
+    roi = g(lambda: r.polygon(d["roi"], "roi"), None)
+    holes = g(lambda: _each(r, d, "roi_holes", r.polygon, max_len=MAX_ZONES, what="hole"), None)
+    if roi is not None and holes is not None:
+        g(lambda: _check_holes(r, roi, holes), None)
+    no_fly_zones = g(lambda: _each(r, d, "no_fly_zones", lambda v, p: _no_fly_zone(r, v, p), max_len=MAX_ZONES,
+                                   what="zone"), None)
+    threats = g(lambda: _each(r, d, "threats", lambda v, p: _threat(r, v, p), max_len=MAX_ZONES, what="zone"), None)
+    if no_fly_zones is not None and threats is not None:
+        _unique(r, [("no_fly_zones", z.id) for z in no_fly_zones] + [("threats", t.id) for t in threats], "zone")
+    targets = g(lambda: _each(r, d, "targets", lambda v, p: _target(r, v, p, step_s), min_len=1,
+                              max_len=MAX_TARGETS, what="target"), None)
+    if targets is not None:
+        _unique(r, [("targets", t.id) for t in targets], "target")
+    vehicles = g(lambda: _each(r, d, "vehicles", lambda v, p: _vehicle(r, v, p), min_len=1,
+                               max_len=MAX_VEHICLES, what="vehicle"), None)
+    if vehicles is not None:
+        _unique(r, [("vehicles", v.id) for v in vehicles], "vehicle")
+    dsa = g(lambda: _dsa(r, d.get("dsa", {}), epoch_s), None)
+    fields = dict(
+        name=g(lambda: r.string(d["name"], "name", max_len=MAX_NAME_CHARS), None),
+        revision=g(lambda: r.integer(d.get("revision", 0), "revision", low=0, high=MAX_REVISION), None),
+        origin=g(lambda: _origin(r, d["origin"]), None),
+        altitude_m=g(lambda: r.number(d.get("altitude_m", 50.0), "altitude_m", low=0, low_open=True,
+                                      high=MAX_ALTITUDE_M), None),
+        beta=g(lambda: r.number(d.get("beta", 0.8), "beta", low=0, low_open=True, high=1), None),
+        planner=g(lambda: _planner(r, d.get("planner", {})), None),
+        fuel=g(lambda: _fuel(r, d.get("fuel", {})), None),
+        goal=g(lambda: _goal(r, d.get("goal", {})), None),
+        nfz_margin_m=g(lambda: r.number(d.get("nfz_margin_m", 0.0), "nfz_margin_m", low=0, high=10_000), None),
+    )
+    if t_w is not None and epoch_s is not None:
+        g(lambda: _check_times(r, t_w, epoch_s, t_obs, dsa), None)
+    parts = (roi, holes, no_fly_zones, threats, targets, vehicles)
+    if all(p is not None for p in parts):
+        g(lambda: _check_sizes(r, roi, holes, no_fly_zones, threats), None)
+        if v0 is not None and t_w is not None and t_obs is not None:
+            g(lambda: _check_horizon(r, roi, targets, v0, t_w, t_obs, epoch_s or step, step), None)
+    r.need(step_s, t_w, epoch_s, t_obs, v0, dsa, *parts, *fields.values())
+    if r.failed:
+        raise _Skip
+    return Mission(roi=roi, roi_holes=holes, targets=targets, no_fly_zones=no_fly_zones, threats=threats,
+                   vehicles=vehicles, t_obs=t_obs, v0=v0, step_s=step_s, t_w=t_w, epoch_s=epoch_s, dsa=dsa,
+                   **fields)  # type: ignore[arg-type]
+
+
+def _check_times(r: Reader, t_w: float, epoch_s: float, t_obs: float | None, dsa: DsaConfig | None) -> None:
+    """The window holds an epoch and an observation; an epoch holds every negotiation round."""
+    if t_w < epoch_s:
+        r.guard(lambda: r.fail("t_w", f"expected a planning window at least one epoch long (epoch_s = "
+                               f"{epoch_s:g} s), got {t_w:g}"), None)
+    if t_obs is not None and t_obs > t_w:
+        r.guard(lambda: r.fail("t_obs", f"expected an observation no longer than the planning window (t_w = "
+                               f"{t_w:g} s), got {t_obs:g}"), None)
+    if dsa is not None:
+        rounds = dsa.n_neg + 1  # the N_neg rounds and the commit round
+        if rounds * dsa.round_timeout_s > epoch_s:
+            r.fail("dsa.round_timeout_s", f"expected the {rounds} rounds of an epoch (dsa.n_neg + the commit "
+                   f"round) to fit in epoch_s = {epoch_s:g} s, i.e. at most {epoch_s / rounds:.3g} s each, "
+                   f"got {dsa.round_timeout_s:g}")
+
+
+def _check_sizes(r: Reader, roi: Polygon, holes: tuple[Polygon, ...], nfz: tuple[NoFlyZone, ...],
+                 threats: tuple[Threat, ...]) -> None:
+    """Bound the vertices of every polygon together: free-space geometry grows with them."""
+    total = len(roi) + sum(map(len, holes)) + sum(len(z.polygon) for z in nfz) + sum(len(t.polygon) for t in threats)
+    if total > MAX_TOTAL_POINTS:
+        r.fail("", f"expected at most {MAX_TOTAL_POINTS} polygon points in roi, roi_holes, no_fly_zones and "
+               f"threats together, got {total}")
+
+
+def _check_horizon(r: Reader, roi: Polygon, targets: tuple[Target, ...], v0: float, t_w: float, t_obs: float,
+                   epoch_s: float, step_s: float) -> None:
+    """Refuse a window longer than any useful plan: one vehicle visiting every target over the longest leg."""
+    xs, ys = [p[0] for p in roi], [p[1] for p in roi]
+    longest_leg_s = math.hypot(max(xs) - min(xs), max(ys) - min(ys)) / v0
+    # never below the default window: a small mission keeps the default whatever its size
+    useful = max(epoch_s, DEFAULT_T_W_STEPS * step_s, (len(targets) + 1) * (longest_leg_s + t_obs))
+    if t_w > useful:
+        r.fail("t_w", f"expected a window no longer than a useful plan: {useful:.0f} s visits all "
+               f"{len(targets)} targets one after another over the roi's diagonal at v0 = {v0:g} m/s; got {t_w:g}")
 
 
 def mission_to_dict(m: Mission) -> dict[str, Any]:
@@ -159,43 +221,55 @@ def _rate_to_data(rate: PiecewiseRate) -> float | list[list[float]]:
 
 def parse_no_fly_zone(data: object, *, source: str, path: str = "") -> NoFlyZone:
     """One no-fly zone ``{id, polygon}`` (also what a GCS ``nfz add`` command carries)."""
-    return _no_fly_zone(Reader(source), data, path)
+    r = Reader(source)
+    return r.run(lambda: _no_fly_zone(r, data, path))
 
 
 def parse_threat(data: object, *, source: str, path: str = "") -> Threat:
     """One threat ``{id, polygon, penalty}`` (also what a GCS ``threat add`` command carries)."""
-    return _threat(Reader(source), data, path)
+    r = Reader(source)
+    return r.run(lambda: _threat(r, data, path))
 
 
 def parse_zone_id(data: object, *, source: str, path: str = "") -> str:
     """The ``{id}`` a GCS ``nfz remove`` / ``threat remove`` command carries."""
     r = Reader(source)
-    d = r.mapping(data, path, required=("id",))
-    return r.string(d["id"], join(path, "id"))
+
+    def read() -> str:
+        d = r.mapping(data, path, required=("id",))
+        return r.string(d["id"], join(path, "id"))
+
+    return r.run(read)
 
 
 # -- the parts ----------------------------------------------------------------------
 
 
 def _each(
-    r: Reader, d: dict[str, Any], key: str, read: Callable[[Any, str], T], *, min_len: int = 0, what: str = "item"
+    r: Reader, d: dict[str, Any], key: str, read: Callable[[Any, str], T], *, min_len: int = 0,
+    max_len: int = 10_000, what: str = "item",
 ) -> tuple[T, ...]:
     """Read every item of the list ``d[key]`` (missing means empty) with ``read(value, path)``."""
-    items = r.sequence(d.get(key, []), key, min_len=min_len, what=what)
-    return tuple(read(v, join(key, i)) for i, v in enumerate(items))
+    items = r.sequence(d.get(key, []), key, min_len=min_len, max_len=max_len, what=what)
+    return tuple(r.each(items, key, read))
 
 
 def _origin(r: Reader, value: object) -> GeoOrigin:
     d = r.mapping(value, "origin", required=("lat", "lon"), optional=("alt",))
-    return GeoOrigin(
-        lat=r.number(d["lat"], "origin.lat", low=-90, high=90),
-        lon=r.number(d["lon"], "origin.lon", low=-180, high=180),
-        alt=r.number(d.get("alt", 0.0), "origin.alt"),
-    )
+    lat = r.guard(lambda: r.number(d["lat"], "origin.lat", low=-90, high=90), None)
+    lon = r.guard(lambda: r.number(d["lon"], "origin.lon", low=-180, high=180), None)
+    alt = r.number(d.get("alt", 0.0), "origin.alt", low=-500, high=MAX_ALTITUDE_M)  # the Dead Sea is at -430 m
+    r.need(lat, lon)
+    return GeoOrigin(lat=lat, lon=lon, alt=alt)  # type: ignore[arg-type]
 
 
-def _multiple(r: Reader, value: object, path: str, step_s: float, *, positive: bool) -> float:
-    x = r.number(value, path, low=0, low_open=positive)
+def _multiple(
+    r: Reader, value: object, path: str, step_s: float | None, *, positive: bool, high: float = MAX_MISSION_S
+) -> float:
+    """A duration >= 0 (> 0 if ``positive``) and <= ``high`` that is a whole number of steps."""
+    x = r.number(value, path, low=0, low_open=positive, high=high)
+    if step_s is None:  # step_s itself is wrong (and reported): no multiple to check against
+        return x
     k = round(x / step_s)
     if abs(x - k * step_s) > 1e-9 * max(1.0, abs(x)):
         r.fail(path, f"expected a whole number of steps (a multiple of step_s = {step_s:g} s), got {x:g}")
@@ -204,70 +278,79 @@ def _multiple(r: Reader, value: object, path: str, step_s: float, *, positive: b
 
 def _no_fly_zone(r: Reader, value: object, path: str) -> NoFlyZone:
     d = r.mapping(value, path, required=("id", "polygon"))
-    return NoFlyZone(id=r.string(d["id"], join(path, "id")), polygon=r.polygon(d["polygon"], join(path, "polygon")))
+    ident = r.guard(lambda: r.string(d["id"], join(path, "id")), None)
+    polygon = r.polygon(d["polygon"], join(path, "polygon"))
+    r.need(ident)
+    return NoFlyZone(id=ident, polygon=polygon)  # type: ignore[arg-type]
 
 
 def _threat(r: Reader, value: object, path: str) -> Threat:
     d = r.mapping(value, path, required=("id", "polygon"), optional=("penalty",))
-    return Threat(
-        id=r.string(d["id"], join(path, "id")),
-        polygon=r.polygon(d["polygon"], join(path, "polygon")),
-        penalty=r.number(d.get("penalty", 1.0), join(path, "penalty"), low=0),
-    )
+    ident = r.guard(lambda: r.string(d["id"], join(path, "id")), None)
+    polygon = r.guard(lambda: r.polygon(d["polygon"], join(path, "polygon")), None)
+    penalty = r.number(d.get("penalty", 1.0), join(path, "penalty"), low=0, high=MAX_WEIGHT)
+    r.need(ident, polygon)
+    return Threat(id=ident, polygon=polygon, penalty=penalty)  # type: ignore[arg-type]
 
 
-def _target(r: Reader, value: object, path: str, step_s: float) -> Target:
+def _target(r: Reader, value: object, path: str, step_s: float | None) -> Target:
     d = r.mapping(value, path, required=("id", "position", "p_e"), optional=("cost",))
-    return Target(
-        id=r.string(d["id"], join(path, "id")),
-        position=r.point(d["position"], join(path, "position")),
-        p_e=_rate(r, d["p_e"], join(path, "p_e"), step_s),
-        cost=_cost(r, d.get("cost", {}), join(path, "cost")),
-    )
+    ident = r.guard(lambda: r.string(d["id"], join(path, "id")), None)
+    position = r.guard(lambda: r.point(d["position"], join(path, "position")), None)
+    p_e = r.guard(lambda: _rate(r, d["p_e"], join(path, "p_e"), step_s), None)
+    cost = _cost(r, d.get("cost", {}), join(path, "cost"))
+    r.need(ident, position, p_e)
+    return Target(id=ident, position=position, p_e=p_e, cost=cost)  # type: ignore[arg-type]
 
 
-def _rate(r: Reader, value: object, path: str, step_s: float) -> PiecewiseRate:
+def _rate(r: Reader, value: object, path: str, step_s: float | None) -> PiecewiseRate:
     # a probability per step can be at most 1, so the density is at most 1 / step_s
+    top = 1 / (step_s or MAX_STEP_S)
     if not isinstance(value, (list, tuple)):
-        return PiecewiseRate(starts=(0.0,), values=(r.number(value, path, low=0, high=1 / step_s),))
-    pieces = r.sequence(value, path, min_len=1, what="[start_s, value] piece")
+        return PiecewiseRate(starts=(0.0,), values=(r.number(value, path, low=0, high=top),))
+    pieces = r.sequence(value, path, min_len=1, max_len=MAX_RATE_PIECES, what="[start_s, value] piece")
     starts: list[float] = []
     values: list[float] = []
     for i, piece in enumerate(pieces):
         here = join(path, i)
         if not isinstance(piece, (list, tuple)) or len(piece) != 2:
-            r.fail(here, f"expected a piece [start_s, value], got {piece!r}")
+            r.fail(here, f"expected a piece [start_s, value], got {describe(piece)}")
         start = _multiple(r, piece[0], join(here, 0), step_s, positive=False)
         if i == 0 and start != 0:
             r.fail(join(here, 0), f"expected the first piece to start at 0, got {start:g}")
         if starts and start <= starts[-1]:
             r.fail(join(here, 0), f"expected starts to increase strictly, got {start:g} after {starts[-1]:g}")
         starts.append(start)
-        values.append(r.number(piece[1], join(here, 1), low=0, high=1 / step_s))
+        values.append(r.number(piece[1], join(here, 1), low=0, high=top))
     return PiecewiseRate(starts=tuple(starts), values=tuple(values))
 
 
 def _cost(r: Reader, value: object, path: str) -> CostModel:
     d = r.mapping(value, path, optional=("kind", "c"))
-    kind = r.choice(d.get("kind", "constant"), join(path, "kind"), ("constant", "linear"))
-    c = r.number(d.get("c", 1.0), join(path, "c"), low=0, low_open=True)
+    kind = r.guard(lambda: r.choice(d.get("kind", "constant"), join(path, "kind"), ("constant", "linear")), None)
+    c = r.number(d.get("c", 1.0), join(path, "c"), low=0, low_open=True, high=MAX_WEIGHT)
+    r.need(kind)
     return CostModel(kind=kind, c=c)  # type: ignore[arg-type]
 
 
 def _vehicle(r: Reader, value: object, path: str) -> Vehicle:
     d = r.mapping(value, path, required=("id", "home"))
     # the id doubles as the MAVLink system id, which is one byte and never 0
-    ident = r.integer(d["id"], join(path, "id"), low=1, high=255)
-    return Vehicle(id=ident, home=r.point(d["home"], join(path, "home")))
+    ident = r.guard(lambda: r.integer(d["id"], join(path, "id"), low=1, high=255), None)
+    home = r.point(d["home"], join(path, "home"))
+    r.need(ident)
+    return Vehicle(id=ident, home=home)  # type: ignore[arg-type]
 
 
-def _dsa(r: Reader, value: object) -> DsaConfig:
+def _dsa(r: Reader, value: object, epoch_s: float | None) -> DsaConfig:
     d = r.mapping(value, "dsa", optional=("p", "n_neg", "round_timeout_s"))
-    return DsaConfig(
-        p=r.number(d.get("p", 0.3), "dsa.p", low=0, high=1),
-        n_neg=r.integer(d.get("n_neg", 3), "dsa.n_neg", low=1),
-        round_timeout_s=r.number(d.get("round_timeout_s", 0.2), "dsa.round_timeout_s", low=0, low_open=True),
-    )
+    p = r.guard(lambda: r.number(d.get("p", 0.3), "dsa.p", low=0, high=1), None)
+    n_neg = r.guard(lambda: r.integer(d.get("n_neg", 3), "dsa.n_neg", low=1, high=MAX_N_NEG), None)
+    r.need(p, n_neg)
+    # by default 0.2 s, or less when the epoch is too short to hold n_neg + 1 rounds of that
+    default = 0.2 if epoch_s is None else min(0.2, epoch_s / (n_neg + 1))  # type: ignore[operator]
+    timeout = r.number(d.get("round_timeout_s", default), "dsa.round_timeout_s", low=0, low_open=True, high=60)
+    return DsaConfig(p=p, n_neg=n_neg, round_timeout_s=timeout)  # type: ignore[arg-type]
 
 
 def _planner(r: Reader, value: object) -> PlannerConfig:
@@ -277,14 +360,13 @@ def _planner(r: Reader, value: object) -> PlannerConfig:
 
 def _fuel(r: Reader, value: object) -> FuelConfig:
     d = r.mapping(value, "fuel", optional=("capacity", "burn_per_m", "f_min"))
-    fuel = FuelConfig(
-        capacity=r.number(d.get("capacity", 100.0), "fuel.capacity", low=0),
-        burn_per_m=r.number(d.get("burn_per_m", 0.0), "fuel.burn_per_m", low=0),
-        f_min=r.number(d.get("f_min", 0.0), "fuel.f_min", low=0),
-    )
-    if fuel.f_min > fuel.capacity:
-        r.fail("fuel.f_min", f"expected a reserve no larger than fuel.capacity ({fuel.capacity:g}), got {fuel.f_min:g}")
-    return fuel
+    capacity = r.guard(lambda: r.number(d.get("capacity", 100.0), "fuel.capacity", low=0, high=MAX_FUEL), None)
+    burn = r.guard(lambda: r.number(d.get("burn_per_m", 0.0), "fuel.burn_per_m", low=0, high=MAX_WEIGHT), None)
+    f_min = r.number(d.get("f_min", 0.0), "fuel.f_min", low=0, high=MAX_FUEL)
+    r.need(capacity, burn)
+    if f_min > capacity:  # type: ignore[operator]
+        r.fail("fuel.f_min", f"expected a reserve no larger than fuel.capacity ({capacity:g}), got {f_min:g}")
+    return FuelConfig(capacity=capacity, burn_per_m=burn, f_min=f_min)  # type: ignore[arg-type]
 
 
 def _goal(r: Reader, value: object) -> GoalConfig:
@@ -296,10 +378,12 @@ def _goal(r: Reader, value: object) -> GoalConfig:
             if w in d:
                 r.fail(join("goal", w), f"weights apply only to kind: weighted (kind is {kind.value})")
         return GoalConfig(kind=kind)
-    w = {k: r.number(d.get(k, 1.0 if k == "w_eci" else 0.0), join("goal", k), low=0) for k in weights}
+    w = {k: r.guard(lambda k=k: r.number(d.get(k, 1.0 if k == "w_eci" else 0.0), join("goal", k), low=0,
+                                         high=MAX_WEIGHT), None) for k in weights}
+    r.need(*w.values())
     if not any(w.values()):
         r.fail("goal", "expected at least one weight > 0 for kind: weighted")
-    return GoalConfig(kind=kind, **w)
+    return GoalConfig(kind=kind, **w)  # type: ignore[arg-type]
 
 
 def _unique(r: Reader, items: list[tuple[str, object]], what: str) -> None:
@@ -309,33 +393,57 @@ def _unique(r: Reader, items: list[tuple[str, object]], what: str) -> None:
         i = counters[field] = counters.get(field, -1) + 1
         here = f"{field}[{i}].id"
         if ident in seen:
-            r.fail(here, f"expected a unique {what} id, {ident!r} is already used by {seen[ident]}")
-        seen[ident] = here
+            r.guard(lambda: r.fail(here, f"expected a unique {what} id, {ident!r} is already used by {seen[ident]}"),
+                    None)
+        else:
+            seen[ident] = here
 
 
 def _check_holes(r: Reader, roi: Polygon, holes: tuple[Polygon, ...]) -> None:
     outer = ShapelyPolygon(roi)
     for i, h in enumerate(holes):
         if not ShapelyPolygon(h).within(outer):
-            r.fail(join("roi_holes", i), "expected a hole that lies inside the roi")
+            r.guard(lambda: r.fail(join("roi_holes", i), "expected a hole that lies inside the roi"), None)
+    if r.failed:
+        return
     whole = ShapelyPolygon(roi, holes)
     if not whole.is_valid:
         r.fail("roi_holes", f"expected holes that neither overlap nor share an edge: {explain_validity(whole)}")
 
 
 def _check_placement(r: Reader, m: Mission) -> None:
-    """Every target and home lies in free space, all in one connected part of it."""
+    """Every target and home lies in free space, all in one connected part of it, within the fuel's reach."""
     geometry = Geometry.from_mission(m)
     places = [(join(join("vehicles", i), "home"), v.home) for i, v in enumerate(m.vehicles)]
     places += [(join(join("targets", i), "position"), t.position) for i, t in enumerate(m.targets)]
     for path, p in places:
         if not geometry.is_free(p):
-            r.fail(path, f"expected a point in free space: {_why_not_free(m, p)}")
+            r.guard(lambda: r.fail(path, f"expected a point in free space: {_why_not_free(m, p)}"), None)
+    if r.failed:
+        return
     ref_path, ref = places[0]
     for path, p in places[1:]:
         if not geometry.reachable(ref, p):
             why = "without crossing a no-fly zone or its margin"
-            r.fail(path, f"point {list(p)} cannot be reached from {ref_path} {list(ref)} {why}", UnreachableError)
+            r.guard(lambda: r.fail(path, f"point {list(p)} cannot be reached from {ref_path} {list(ref)} {why}",
+                                   UnreachableError), None)
+    if not r.failed:
+        _check_fuel(r, m, geometry)
+
+
+def _check_fuel(r: Reader, m: Mission, geometry: Geometry) -> None:
+    """With fuel constraints on, every vehicle can fly to at least one target and back on its usable fuel."""
+    if m.fuel.burn_per_m <= 0:
+        return
+    usable = m.fuel.capacity - m.fuel.f_min
+    for i, v in enumerate(m.vehicles):
+        nearest = min(m.targets, key=lambda t: geometry.distance(v.home, t.position))
+        round_trip = geometry.distance(v.home, nearest.position) + geometry.distance(nearest.position, v.home)
+        if round_trip * m.fuel.burn_per_m > usable:
+            r.guard(lambda: r.fail("fuel.capacity", f"expected fuel for at least one visit: vehicles[{i}] (id {v.id}) "
+                                   f"needs {round_trip * m.fuel.burn_per_m:.4g} units to reach its nearest target "
+                                   f"{nearest.id!r} ({round_trip:.0f} m there and back) but has "
+                                   f"{usable:.4g} above the reserve"), None)
 
 
 def _why_not_free(m: Mission, p: Point) -> str:
@@ -353,28 +461,3 @@ def _why_not_free(m: Mission, p: Point) -> str:
     nearest = min(m.no_fly_zones, key=lambda z: ShapelyPolygon(z.polygon).distance(pt))
     gap = ShapelyPolygon(nearest.polygon).distance(pt)
     return f"{list(p)} is {gap:.3g} m from no-fly zone {nearest.id!r}, inside its {m.nfz_margin_m:g} m safety margin"
-
-
-_SafeLoader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml is ~10x faster
-
-
-class _Loader(_SafeLoader):  # type: ignore[valid-type,misc]
-    """SafeLoader that reads 1e-4 as a number (YAML 1.2) and rejects duplicate keys."""
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
-        seen: set[Any] = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)  # type: ignore[no-untyped-call]
-            if key != "<<" and isinstance(key, (str, int, float, bool)) and key in seen:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r}", key_node.start_mark
-                )
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)  # type: ignore[no-untyped-call]
-
-
-_Loader.add_implicit_resolver(  # type: ignore[no-untyped-call]
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
