@@ -6,7 +6,9 @@ public keys it trusts. A signed envelope carries ``sig`` = Ed25519 over
 (first 8 bytes of SHA-256 of the raw public key, hex). :class:`Verifier` checks,
 in this order: the envelope decodes (``malformed``), it is signed
 (``unsigned``), the key is trusted (``unknown_key``), the signature holds
-(``bad_signature``), and the revision is new for that (key, type): a revision
+(``bad_signature``), the signed body names this verifier's fleet (``wrong_fleet``:
+one operator key may be trusted by several fleets, and a message signed for one
+must not steer another), and the revision is new for that (key, type): a revision
 equal to the last accepted one with the same body is a ``duplicate`` (a GCS
 re-announcing, a peer re-serving the mission), anything else not above it is a
 ``replay``. Each rejection raises :class:`agentd.wire.MessageRejected` with that
@@ -38,7 +40,7 @@ from agentd.wire import (SIGNED_TYPES, Command, MessageRejected, MissionOffer, S
 
 log = logging.getLogger(__name__)
 
-REJECTIONS = ("malformed", "unsigned", "unknown_key", "bad_signature", "replay", "duplicate")
+REJECTIONS = ("malformed", "unsigned", "unknown_key", "bad_signature", "wrong_fleet", "replay", "duplicate")
 
 
 def key_id(public_key: Ed25519PublicKey) -> str:
@@ -150,7 +152,9 @@ class Verified:
 class Verifier:
     """Checks signed GCS envelopes against trusted keys and a per-(key, type) replay guard."""
 
-    def __init__(self, trusted_keys: Mapping[str, Ed25519PublicKey] | Iterable[Ed25519PublicKey]) -> None:
+    def __init__(self, trusted_keys: Mapping[str, Ed25519PublicKey] | Iterable[Ed25519PublicKey], *,
+                 fleet: str) -> None:
+        self.fleet = fleet
         if isinstance(trusted_keys, Mapping):
             self._keys = dict(trusted_keys)
         else:
@@ -197,6 +201,9 @@ class Verifier:
             public.verify(env.sig, env.signed_bytes)
         except InvalidSignature:
             raise self._reject("bad_signature", f"{msg.TYPE} revision {msg.revision} key {env.key}: signature does not match") from None
+        if msg.fleet != self.fleet:
+            raise self._reject("wrong_fleet", f"{msg.TYPE} revision {msg.revision} key {env.key} is signed for fleet "
+                                              f"{msg.fleet!r}, this is {self.fleet!r}")
         digest = hashlib.sha256(env.signed_bytes).hexdigest()
         return Verified(message=msg, key=env.key, digest=digest)
 

@@ -26,6 +26,7 @@ altitudes metres, fuel in the mission's fuel units.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Literal, Mapping
 
@@ -42,6 +43,7 @@ MAX_CONSTRAINTS = 256  # signed commands in one constraint set
 DIGEST_HEX = 16  # characters of a constraint-set digest
 COMMAND_KINDS = ("threat_add", "nfz_add", "threat_remove", "nfz_remove", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
+_FLEET = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # as agentd.transport.keys.check_fleet
 
 
 class MessageRejected(PeerProtocolError):
@@ -115,6 +117,17 @@ def _digest(name: str, v: Any) -> str:
     if type(v) is not str or (v and (len(v) != DIGEST_HEX or v.strip("0123456789abcdef"))):
         raise ValueError(f"{name} must be empty or {DIGEST_HEX} lowercase hex digits, got {v!r}")
     return v
+
+
+def _fleet(v: Any) -> str:
+    if type(v) is not str or not _FLEET.match(v):
+        raise ValueError(f"fleet must be 1..64 characters of [A-Za-z0-9_-], got {_short(v)}")
+    return v
+
+
+def _short(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _sender(v: Any) -> int | str:
@@ -227,22 +240,24 @@ class VehicleState:
 
 @dataclass(frozen=True, kw_only=True)
 class MissionOffer:
-    """A signed mission template (the dict of ``agentd.model.template.mission_to_dict``)."""
+    """A signed mission template (the dict of ``agentd.model.template.mission_to_dict``) for one fleet."""
 
     TYPE: ClassVar[str] = "mission"
     revision: int
     mission: dict[str, Any]
     issued_at: float
+    fleet: str  # the fleet it is signed for: a vehicle of another fleet refuses it (one key may serve several)
 
     def __post_init__(self) -> None:
         _int("revision", self.revision)
+        _fleet(self.fleet)
         _set(self, "mission", _map("mission", self.mission))
         _set(self, "issued_at", _num("issued_at", self.issued_at))
 
 
 @dataclass(frozen=True, kw_only=True)
 class Command:
-    """A signed operator command to one vehicle or to ``"all"``."""
+    """A signed operator command to one vehicle or to ``"all"`` of one fleet, optionally of one mission revision."""
 
     TYPE: ClassVar[str] = "command"
     revision: int
@@ -250,9 +265,14 @@ class Command:
     kind: str
     args: dict[str, Any]
     issued_at: float
+    fleet: str  # the fleet it is signed for: a vehicle of another fleet refuses it
+    mission_revision: int | None  # the mission revision it applies to; None: whichever the vehicle flies
 
     def __post_init__(self) -> None:
         _int("revision", self.revision)
+        _fleet(self.fleet)
+        if self.mission_revision is not None:
+            _int("mission_revision", self.mission_revision)
         if self.target_vehicle != "all" and (type(self.target_vehicle) is not int or self.target_vehicle < 0):
             raise ValueError(f"target_vehicle must be a vehicle id or 'all', got {self.target_vehicle!r}")
         if self.kind not in COMMAND_KINDS:

@@ -59,6 +59,8 @@ def _key(p: argparse.ArgumentParser) -> None:
 
 def _vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default="all", metavar="N|all", help="the vehicle addressed (default: all)")
+    p.add_argument("--mission-revision", type=int, metavar="REV",
+                   help="apply only to vehicles flying this mission revision (default: whichever they fly)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -177,7 +179,8 @@ async def execute(args: argparse.Namespace, *, opener: Opener | None = None, out
                                                    w_threat=args.w_threat)
     else:
         kind, cmd_args = c, {}
-    return await operations.send_command(config, kind, target, cmd_args, args.key, opener=opener, out=out)
+    return await operations.send_command(config, kind, target, cmd_args, args.key, opener=opener, out=out,
+                                         mission_revision=messages.parse_mission_revision(args.mission_revision))
 
 
 def _parse(argv: list[str]) -> argparse.Namespace | int:

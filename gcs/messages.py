@@ -10,6 +10,10 @@ a revision is the wall clock in milliseconds since the UNIX epoch: monotonic acr
 invocations (one operator can not type two commands in the same millisecond) as
 long as the GCS clock does not step back. A mission upload takes
 ``max(mission.revision, now_ms)`` unless the operator names one with ``--revision``.
+
+Binding. Every signed body names the fleet it is for, so a key trusted by two
+fleets cannot have one fleet's command replayed into the other; a command may
+also name the mission revision it applies to (``--mission-revision``).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from typing import Any, Literal
 
 from agentd.errors import MissionError
 from agentd.model.mission import Goal, Mission
-from agentd.model.template import mission_to_dict, parse_no_fly_zone, parse_threat, parse_zone_id
+from agentd.model.template import MAX_REVISION, mission_to_dict, parse_no_fly_zone, parse_threat, parse_zone_id
 from agentd.wire import Command, MissionOffer
 from gcs.errors import UsageError
 
@@ -43,10 +47,17 @@ def mission_revision(mission: Mission, explicit: int | None, now_s: float) -> in
     return max(mission.revision, now_revision(now_s))
 
 
-def mission_offer(mission: Mission, revision: int, now_s: float) -> MissionOffer:
-    """The MissionOffer of ``mission`` at ``revision`` (the template's own revision field agrees)."""
+def mission_offer(mission: Mission, revision: int, now_s: float, fleet: str) -> MissionOffer:
+    """The MissionOffer of ``mission`` at ``revision`` for ``fleet`` (the template's own revision field agrees)."""
     return MissionOffer(revision=revision, mission=mission_to_dict(replace(mission, revision=revision)),
-                        issued_at=now_s)
+                        issued_at=now_s, fleet=fleet)
+
+
+def parse_mission_revision(value: int | None, option: str = "--mission-revision") -> int | None:
+    """None (any revision) or a mission revision >= 0 a command is bound to."""
+    if value is not None and not 0 <= value <= MAX_REVISION:
+        raise UsageError(option, f"expected a mission revision 0..{MAX_REVISION}, got {value}")
+    return value
 
 
 def parse_vehicle(text: str, option: str = "--vehicle") -> VehicleTarget:
@@ -123,9 +134,11 @@ def goal_args(kind: str, *, w_eci: float | None = None, w_time: float | None = N
     return {"kind": kind, **weights}
 
 
-def command(kind: str, target: VehicleTarget, args: dict[str, Any], now_s: float) -> Command:
-    """A Command of ``kind`` for ``target``, revision = now in milliseconds."""
+def command(kind: str, target: VehicleTarget, args: dict[str, Any], now_s: float, fleet: str,
+            mission_revision: int | None = None) -> Command:
+    """A Command of ``kind`` for ``target`` of ``fleet`` (of that mission revision, if given); revision = now in ms."""
     try:
-        return Command(revision=now_revision(now_s), target_vehicle=target, kind=kind, args=args, issued_at=now_s)
+        return Command(revision=now_revision(now_s), target_vehicle=target, kind=kind, args=args, issued_at=now_s,
+                       fleet=fleet, mission_revision=mission_revision)
     except ValueError as e:  # our own builders feed it; a failure here names the bad piece
         raise MissionError(str(e), source=f"{kind} command") from None

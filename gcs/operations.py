@@ -114,7 +114,7 @@ async def upload(config: GcsConfig, mission_path: Path, key_path: Path, revision
     mission = load_mission(mission_path)
     now = time.time() if now is None else now
     rev = messages.mission_revision(mission, revision, now)
-    payload, kid = _signed(messages.mission_offer(mission, rev, now), key_path, str(mission_path))
+    payload, kid = _signed(messages.mission_offer(mission, rev, now, config.fleet), key_path, str(mission_path))
     expected = [v.id for v in mission.vehicles]
     started = time.monotonic()
     deadline = started + config.timeout_s
@@ -216,10 +216,10 @@ async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | N
 
 async def send_command(config: GcsConfig, kind: str, target: messages.VehicleTarget, args: dict[str, Any],
                        key_path: Path, *, opener: Opener | None = None, out: TextIO | None = None,
-                       now: float | None = None) -> int:
-    """Sign and publish one Command; exit 1 if no addressed vehicle was seen alive."""
+                       now: float | None = None, mission_revision: int | None = None) -> int:
+    """Sign and publish one Command for this fleet; exit 1 if no addressed vehicle was seen alive."""
     now = time.time() if now is None else now
-    cmd = messages.command(kind, target, args, now)
+    cmd = messages.command(kind, target, args, now, config.fleet, mission_revision)
     payload, kid = _signed(cmd, key_path, f"{kind} command")
     key = config.keys.cmd(target)
     link = await _open(config, opener)

@@ -77,7 +77,8 @@ def test_commands_change_the_desires() -> None:
     b = beliefs()
 
     def cmd(what: str, **args) -> OperatorCommand:
-        return OperatorCommand(command=Command(revision=1, target_vehicle="all", kind=what, args=args, issued_at=0.0))
+        return OperatorCommand(command=Command(revision=1, target_vehicle="all", kind=what, args=args, issued_at=0.0,
+                                               fleet="demo", mission_revision=None))
 
     revise(b, cmd("rtl"), 1.0)
     assert b.recalled

@@ -68,14 +68,14 @@ def gcs_key(tmp_path):
 
 @pytest.fixture
 def vehicle(gcs_key, tmp_path):
-    return Vehicle(Verifier(gcs_key[1]), StateStore(tmp_path / "state"))
+    return Vehicle(Verifier(gcs_key[1], fleet="demo"), StateStore(tmp_path / "state"))
 
 
 def zone(key, zid: str, *, revision: int = 1, issued_at: float = 2000.0, kind: str = "nfz_add",
          target: int | str = "all", args: dict[str, Any] | None = None) -> bytes:
     args = {"id": zid, "polygon": SQUARE, **({"penalty": 0.01} if kind == "threat_add" else {})} if args is None else args
     return sign("command", {"revision": revision, "target_vehicle": target, "kind": kind, "args": args,
-                            "issued_at": issued_at}, key)
+                            "issued_at": issued_at, "fleet": "demo", "mission_revision": None}, key)
 
 
 def relayed(*commands: bytes, vehicle: int = 1, revision: int = 3) -> bytes:
@@ -100,12 +100,13 @@ def test_signed_zones_for_this_vehicle_and_mission_are_taken_once(vehicle, gcs_k
 def test_what_a_peer_cannot_make_a_vehicle_take(vehicle, gcs_key, tmp_path, caplog):
     key = gcs_key[0]
     stranger = load_signing_key(generate_keypair(tmp_path / "stranger")[0])
-    offer = sign("mission", {"revision": 9, "mission": {"name": "m"}, "issued_at": 3000.0}, key)
+    offer = sign("mission", {"revision": 9, "mission": {"name": "m"}, "issued_at": 3000.0, "fleet": "demo"}, key)
     cases = [
         zone(stranger, "forged"),  # not the GCS's key
         zone(key, "stale", issued_at=999.0),  # signed before the mission it is relayed for
         zone(key, "other-vehicle", target=4),  # addressed to another vehicle
-        sign("command", {"revision": 5, "target_vehicle": "all", "kind": "rtl", "args": {}, "issued_at": 2000.0}, key),
+        sign("command", {"revision": 5, "target_vehicle": "all", "kind": "rtl", "args": {}, "issued_at": 2000.0,
+                      "fleet": "demo", "mission_revision": None}, key),
         offer,  # a mission is not a zone
         zone(key, "bad-shape", args={"id": "bad-shape", "polygon": [[0, 0], [1, 1]]}),
         b"\xc1 garbage",
@@ -120,7 +121,7 @@ def test_what_a_peer_cannot_make_a_vehicle_take(vehicle, gcs_key, tmp_path, capl
 def test_a_zone_before_any_mission_is_refused_not_fatal(vehicle, gcs_key):
     vehicle.beliefs.mission = None
     cmd = wire.Command(revision=1, target_vehicle="all", kind="nfz_add", args={"id": "z", "polygon": SQUARE},
-                       issued_at=0.0)
+                       issued_at=0.0, fleet="demo", mission_revision=None)
     with pytest.raises(MissionError, match="no mission yet"):
         vehicle._take_constraint(cmd, zone(gcs_key[0], "z"), "d" * 64, source="gcs")
     assert vehicle._constraints == [] and vehicle.zones == []
@@ -138,7 +139,7 @@ def test_sets_for_another_revision_or_sender_are_ignored(vehicle, gcs_key):
 
 
 def test_a_mission_preloaded_from_a_file_takes_zones_of_any_age(gcs_key, tmp_path):
-    v = Vehicle(Verifier(gcs_key[1]), StateStore(tmp_path / "s"), issued_at=None)
+    v = Vehicle(Verifier(gcs_key[1], fleet="demo"), StateStore(tmp_path / "s"), issued_at=None)
     assert v._merge_constraints(1, relayed(zone(gcs_key[0], "old", issued_at=1.0))) == 1
 
 
@@ -164,7 +165,7 @@ def test_a_truncated_envelope_is_dropped_not_fatal(vehicle, gcs_key):
 
 def removal(key, zid: str, *, revision: int, issued_at: float, kind: str = "nfz_remove") -> bytes:
     return sign("command", {"revision": revision, "target_vehicle": "all", "kind": kind, "args": {"id": zid},
-                            "issued_at": issued_at}, key)
+                            "issued_at": issued_at, "fleet": "demo", "mission_revision": None}, key)
 
 
 def test_a_removal_lifts_the_zone_and_the_latest_command_decides_in_any_order(vehicle, gcs_key):

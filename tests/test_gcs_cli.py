@@ -35,7 +35,7 @@ def other_key(tmp_path: Path) -> tuple[Path, Path]:
 
 
 def trusting(pub: Path) -> Verifier:
-    return Verifier(load_verify_keys(pub))
+    return Verifier(load_verify_keys(pub), fleet="demo")
 
 
 class Ground:

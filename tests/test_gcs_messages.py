@@ -63,14 +63,14 @@ def test_revision_is_explicit_or_the_clock_in_ms_never_below_the_file():
 
 def test_offer_carries_the_revision_inside_the_template_too():
     m = load_mission(EXAMPLE)
-    offer = messages.mission_offer(m, 42, 1.5)
+    offer = messages.mission_offer(m, 42, 1.5, "demo")
     assert offer.revision == 42 and offer.mission["revision"] == 42 and offer.issued_at == 1.5
     again = parse_mission(offer.mission, source="offer")
     assert again.targets == m.targets and again.revision == 42
 
 
 def test_command_revision_is_ms_and_kind_checked():
-    c = messages.command("rtl", "all", {}, 1_700_000_000.5)
+    c = messages.command("rtl", "all", {}, 1_700_000_000.5, "demo")
     assert c.revision == 1_700_000_000_500 and c.target_vehicle == "all"
     with pytest.raises(MissionError, match="kind must be one of"):
-        messages.command("land", 1, {}, 1.0)
+        messages.command("land", 1, {}, 1.0, "demo")

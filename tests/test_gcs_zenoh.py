@@ -40,7 +40,7 @@ def key(tmp_path: Path) -> tuple[Path, Path]:
 async def fleet(pub: Path, vids=(1, 2, 3, 4)) -> tuple[ZenohTransport, list[FakeVehicle], str]:
     port = free_port()
     t = await ZenohTransport.open(listen=[f"tcp/127.0.0.1:{port}"])
-    vs = [FakeVehicle(t, K, v, Verifier(load_verify_keys(pub)), revision=1).start() for v in vids]
+    vs = [FakeVehicle(t, K, v, Verifier(load_verify_keys(pub), fleet=K.fleet), revision=1).start() for v in vids]
     return t, vs, f"tcp/127.0.0.1:{port}"
 
 

@@ -22,11 +22,12 @@ def keys(tmp_path):
 
 def mission(revision, name="m"):
     return {"revision": revision, "mission": {"name": name, "targets": [{"id": "t1", "position": [1.0, 2.0]}]},
-            "issued_at": 1700000000.0}
+            "issued_at": 1700000000.0, "fleet": "demo"}
 
 
 def command(revision, kind="rtl"):
-    return {"revision": revision, "target_vehicle": "all", "kind": kind, "args": {}, "issued_at": 1.0}
+    return {"revision": revision, "target_vehicle": "all", "kind": kind, "args": {}, "issued_at": 1.0, "fleet": "demo",
+            "mission_revision": None}
 
 
 def rejected(verifier, payload):
@@ -63,7 +64,7 @@ def test_bad_key_files_name_the_file(tmp_path):
 
 def test_sign_and_verify(keys):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     msg = v.verify(sign("mission", mission(1), sk))
     assert isinstance(msg, MissionOffer) and msg.revision == 1 and msg.mission["name"] == "m"
     cmd = v.verify(sign("command", command(1), sk))
@@ -82,7 +83,7 @@ def test_sign_refuses_bad_bodies_and_unsigned_types(keys):
 
 def test_each_rejection_has_its_reason_and_counter(keys, tmp_path, caplog):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     other = SigningKey.from_private(load_signing_key(generate_keypair(tmp_path / "other")[0]).private)
     good = sign("mission", mission(5), sk)
 
@@ -103,15 +104,36 @@ def test_each_rejection_has_its_reason_and_counter(keys, tmp_path, caplog):
     assert rejected(v, sign("mission", mission(5, name="other"), sk)) == "replay"
     assert rejected(v, sign("mission", mission(4), sk)) == "replay"
     assert v.verify(sign("mission", mission(6), sk)).revision == 6
+    assert rejected(v, sign("mission", dict(mission(7), fleet="alpha"), sk)) == "wrong_fleet"
     assert v.counters == {"accepted": 2, "malformed": 1, "unsigned": 2, "unknown_key": 1, "bad_signature": 2,
-                          "replay": 2, "duplicate": 1}
+                          "wrong_fleet": 1, "replay": 2, "duplicate": 1}
     reasons = [r.reason for r in caplog.records if getattr(r, "event", None) == "security.rejected"]
-    assert sorted(set(reasons)) == ["bad_signature", "duplicate", "malformed", "replay", "unknown_key", "unsigned"]
+    assert sorted(set(reasons)) == ["bad_signature", "duplicate", "malformed", "replay", "unknown_key", "unsigned",
+                                    "wrong_fleet"]
+
+
+def test_a_message_signed_for_another_fleet_is_refused_even_with_a_shared_key(keys):
+    sk, trusted = keys
+    demo, alpha = Verifier(trusted, fleet="demo"), Verifier(trusted, fleet="alpha")
+    for_alpha = sign("command", dict(command(10), fleet="alpha"), sk)
+    assert alpha.verify(for_alpha).revision == 10
+    assert rejected(demo, for_alpha) == "wrong_fleet"
+    with pytest.raises(MessageRejected):  # relayed copies are checked the same way
+        demo.authentic(for_alpha)
+    assert demo.counters["wrong_fleet"] == 2 and demo.last_revision(sk.id, "command") is None  # guard untouched
+    # rewriting the fleet breaks the signature: the fleet is inside what is signed
+    env = msgpack.unpackb(for_alpha)
+    assert rejected(demo, msgpack.packb(dict(env, body=dict(env["body"], fleet="demo")))) == "bad_signature"
+    # a body without a fleet is not a command at all
+    body = command(11)
+    del body["fleet"]
+    with pytest.raises(MessageRejected, match="missing field"):
+        sign("command", body, sk)
 
 
 def test_revisions_are_tracked_per_type(keys):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     v.verify(sign("mission", mission(10), sk))
     assert v.verify(sign("command", command(1), sk)).revision == 1  # commands have their own sequence
     assert rejected(v, sign("command", command(1, kind="hold"), sk)) == "replay"
@@ -119,7 +141,7 @@ def test_revisions_are_tracked_per_type(keys):
 
 def test_check_then_accept(keys):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     payload = sign("mission", mission(3), sk)
     checked = v.check(payload)
     assert v.last_revision(sk.id, "mission") is None  # nothing recorded until accepted
@@ -131,7 +153,7 @@ def test_check_then_accept(keys):
 
 def test_authentic_checks_the_signature_but_not_the_replay_guard(keys, tmp_path):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     old = sign("command", command(5, kind="nfz_add"), sk)
     v.verify(sign("command", command(9), sk))
     assert rejected(v, old) == "replay"  # too old for the live path...
@@ -151,12 +173,12 @@ def test_authentic_checks_the_signature_but_not_the_replay_guard(keys, tmp_path)
 
 def test_guard_survives_export_import(keys):
     sk, trusted = keys
-    v = Verifier(trusted)
+    v = Verifier(trusted, fleet="demo")
     v.verify(sign("mission", mission(7), sk))
     v.verify(sign("command", command(2), sk))
     exported = v.export_guard()
     assert exported[sk.id]["mission"]["revision"] == 7
-    restarted = Verifier(trusted)
+    restarted = Verifier(trusted, fleet="demo")
     restarted.import_guard(msgpack.unpackb(msgpack.packb(exported)))
     assert rejected(restarted, sign("mission", mission(7), sk)) == "duplicate"
     assert rejected(restarted, sign("mission", mission(6), sk)) == "replay"
@@ -170,5 +192,5 @@ def test_guard_survives_export_import(keys):
 
 def test_sign_message_matches_sign(keys):
     sk, trusted = keys
-    offer = MissionOffer(revision=2, mission={"name": "m"}, issued_at=3)
-    assert Verifier(trusted).verify(sign_message(offer, sk)) == offer
+    offer = MissionOffer(revision=2, mission={"name": "m"}, issued_at=3, fleet="demo")
+    assert Verifier(trusted, fleet="demo").verify(sign_message(offer, sk)) == offer

@@ -111,18 +111,19 @@ def test_constraint_sets_hold_only_byte_strings_and_not_too_many():
 
 
 def test_command_target_vehicle():
-    ok = dict(revision=1, kind="rtl", args={}, issued_at=0.0)
+    ok = dict(revision=1, kind="rtl", args={}, issued_at=0.0, fleet="demo", mission_revision=None)
     assert Command(target_vehicle="all", **ok).target_vehicle == "all"
     assert Command(target_vehicle=3, **ok).target_vehicle == 3
     for bad in ("some", -1, 2.0, None):
         with pytest.raises(ValueError, match="target_vehicle"):
             Command(target_vehicle=bad, **ok)
     with pytest.raises(ValueError, match="kind must be one of"):
-        Command(target_vehicle=1, revision=1, kind="selfdestruct", args={}, issued_at=0.0)
+        Command(target_vehicle=1, revision=1, kind="selfdestruct", args={}, issued_at=0.0, fleet="demo",
+                mission_revision=None)
 
 
 def test_signed_types_are_not_encoded_or_decoded_unsigned():
-    offer = MissionOffer(revision=1, mission={"name": "m"}, issued_at=0.0)
+    offer = MissionOffer(revision=1, mission={"name": "m"}, issued_at=0.0, fleet="demo")
     with pytest.raises(ValueError, match="must be signed"):
         encode(offer)
     payload = raw("mission", to_body(offer), sender="gcs")

@@ -204,6 +204,8 @@ class Catchup:
                 self.counters["rejected_gcs"] += 1
                 log.warning("constraints.rejected peer=%d reason=not a zone command for this vehicle", vehicle)
                 continue
+            if not self._for_our_revision(cmd):
+                continue
             if self._mission_issued_at is not None and cmd.issued_at < self._mission_issued_at:
                 log.info("constraints.stale peer=%d id=%s: signed before the mission it was relayed for",
                          vehicle, cmd.args.get("id"))

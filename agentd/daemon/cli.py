@@ -169,7 +169,7 @@ async def run(cfg, network) -> int:  # type: ignore[no-untyped-def]
         keys.update(load_verify_keys(source))
     if not keys:
         log.warning("security.no_trusted_keys every GCS mission and command will be rejected")
-    verifier = Verifier(keys)
+    verifier = Verifier(keys, fleet=cfg.fleet)
     clock = FleetClock(epoch=cfg.clock_epoch, speedup=cfg.speedup)
     store = StateStore(cfg.state_dir)
     origin = cfg.mission.origin if cfg.mission is not None else GeoOrigin(lat=0.0, lon=0.0)

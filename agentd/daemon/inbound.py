@@ -126,6 +126,8 @@ class Inbound:
         if verified is None or not isinstance(msg, wire.Command):
             return
         self.store.save_replay_guard(self.verifier.export_guard())
+        if not self._for_our_revision(msg):
+            return
         try:
             if msg.kind in CONSTRAINT_KINDS:
                 self._take_constraint(msg, bytes(payload), verified.digest, source="gcs")
@@ -134,6 +136,18 @@ class Inbound:
         except MissionError as e:
             self.counters["rejected_gcs"] += 1
             log.warning("command.rejected kind=%s error=%s", msg.kind, e)
+
+    def _for_our_revision(self: "Agent", cmd: wire.Command) -> bool:
+        """Whether ``cmd`` applies to the mission revision we fly (else refused and counted)."""
+        if cmd.mission_revision is None or (self.beliefs.mission is not None
+                                            and cmd.mission_revision == self.beliefs.revision):
+            return True
+        self.counters["rejected_gcs"] += 1
+        self.counters["rejected_wrong_revision"] = self.counters.get("rejected_wrong_revision", 0) + 1
+        ours = self.beliefs.revision if self.beliefs.mission is not None else None
+        log.warning("command.rejected kind=%s reason=wrong_revision for mission revision %d, we fly %s", cmd.kind,
+                    cmd.mission_revision, ours)
+        return False
 
     def _add_constraint(self: "Agent", kind: str, args: dict[str, Any]) -> None:
         """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
