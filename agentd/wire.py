@@ -40,6 +40,9 @@ MAX_ID = 128  # characters in a target id, mode, intention or sender name
 MAX_ITINERARY = 512  # visits in one proposal
 MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)
 MAX_CONSTRAINTS = 256  # signed commands in one constraint set
+MAX_TIME_S = 1e9  # |mission seconds| in any time field (~31 years): past it a time is garbage, not a clock
+MAX_ROUND = 1_000  # negotiation rounds in one epoch (the template allows at most 50 + the commit round)
+MAX_COORD_M = 1e7  # |east|, |north| of a reported position (templates are bounded to 100 km)
 DIGEST_HEX = 16  # characters of a constraint-set digest
 COMMAND_KINDS = ("threat_add", "nfz_add", "threat_remove", "nfz_remove", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
@@ -72,6 +75,14 @@ def _num(name: str, v: Any) -> float:
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {v}")
     return float(v)
+
+
+def _time(name: str, v: Any, lo: float = -MAX_TIME_S) -> float:
+    """A finite time in mission seconds within [lo, MAX_TIME_S]."""
+    x = _num(name, v)
+    if not lo <= x <= MAX_TIME_S:
+        raise ValueError(f"{name} must be in [{lo:g}, {MAX_TIME_S:g}] mission seconds, got {x:g}")
+    return x
 
 
 def _str(name: str, v: Any) -> str:
@@ -152,7 +163,7 @@ class Visit:
 
     def __post_init__(self) -> None:
         _str("visit.target", self.target)
-        _set(self, "eta", _num("visit.eta", self.eta))
+        _set(self, "eta", _time("visit.eta", self.eta, lo=0.0))  # mission time never runs before 0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -173,6 +184,8 @@ class Proposal:
         _int("vehicle", self.vehicle)
         _int("epoch", self.epoch)
         _int("round", self.round)
+        if self.round > MAX_ROUND:
+            raise ValueError(f"round must be <= {MAX_ROUND}, got {self.round}")
         _int("revision", self.revision)
         _opt_str("committed", self.committed)
         if not isinstance(self.itinerary, (tuple, list)):
@@ -184,7 +197,7 @@ class Proposal:
                 raise ValueError(f"itinerary[{i}] must be a Visit, got {type(visit).__name__}")
         _set(self, "itinerary", tuple(self.itinerary))
         _set(self, "utility", _num("utility", self.utility))
-        _set(self, "sent_at", _num("sent_at", self.sent_at))
+        _set(self, "sent_at", _time("sent_at", self.sent_at))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -200,7 +213,7 @@ class Observation:
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _str("target", self.target)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         _int("seq", self.seq)
 
 
@@ -223,13 +236,16 @@ class VehicleState:
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         if self.revision is not None:
             _int("revision", self.revision)
         _digest("constraints", self.constraints)
         if not isinstance(self.position, (tuple, list)) or len(self.position) != 2:
             raise ValueError("position must be a pair (east, north)")
-        _set(self, "position", (_num("position.east", self.position[0]), _num("position.north", self.position[1])))
+        east, north = _num("position.east", self.position[0]), _num("position.north", self.position[1])
+        if max(abs(east), abs(north)) > MAX_COORD_M:
+            raise ValueError(f"position must be within {MAX_COORD_M:g} m of the origin, got ({east:g}, {north:g})")
+        _set(self, "position", (east, north))
         _set(self, "alt", _num("alt", self.alt))
         _set(self, "fuel", _num("fuel", self.fuel))
         _str("mode", self.mode)
@@ -299,7 +315,7 @@ class StatusReply:
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         _set(self, "status", _map("status", self.status))
 
 

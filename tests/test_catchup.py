@@ -56,7 +56,7 @@ class Vehicle(Inbound, Catchup):
         zone = parse_no_fly_zone(args, source="t") if kind == "nfz_add" else parse_threat(args, source="t")
         self.zones.append(zone.id)
 
-    def _drop(self, what: str, error: Exception) -> None:
+    def _drop(self, what: str, error: Exception | str, reason: str | None = None) -> None:
         self.counters["dropped_messages"] += 1
 
 

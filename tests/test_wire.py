@@ -241,3 +241,26 @@ def test_one_field_replaced_by_anything(msg, field, value):
     body[name] = value
     _decode_or_reject(msgpack.packb({"v": 1, "type": msg.TYPE, "from": getattr(msg, "vehicle", 1), "body": body},
                                     use_bin_type=True))
+
+
+@pytest.mark.parametrize("build, fragment", [
+    (lambda: proposal(itinerary=(Visit(target="t4", eta=-1.0),)), "visit.eta must be in [0"),
+    (lambda: proposal(itinerary=(Visit(target="t4", eta=1e300),)), "visit.eta must be in [0"),
+    (lambda: proposal(sent_at=-1e300), "sent_at must be in"),
+    (lambda: proposal(round=10**6), "round must be <="),
+    (lambda: Observation(vehicle=3, target="t1", t=1e300, seq=1), "t must be in"),
+    (lambda: Observation(vehicle=3, target="t1", t=-1e300, seq=1), "t must be in"),
+    (lambda: state(t=1e12), "t must be in"),
+    (lambda: state(position=(1e300, 0.0)), "position must be within"),
+])
+def test_implausible_values_are_refused_at_construction(build, fragment):
+    with pytest.raises(ValueError, match=fragment.replace("[", r"\[")):
+        build()
+
+
+def test_a_negative_eta_is_refused_at_decode_with_a_reason():
+    body = to_body(proposal())
+    body["itinerary"] = [["t4", -5.0]]
+    assert reason_of(raw("proposal", body, sender=2)) == "bad_field"
+    body["itinerary"] = [["t4", 12.5]]
+    assert decode(raw("proposal", body, sender=2)).itinerary[0].eta == 12.5

@@ -241,7 +241,8 @@ class Agent(Inbound, Catchup):
             it = b.itinerary
             msg = wire.VehicleState(vehicle=self.vid, t=self.clock.now(), position=b.position, alt=b.alt or 0.0,
                                     fuel=b.fuel if b.fuel is not None else 0.0, mode=b.mode,
-                                    intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch,
+                                    intention=self.scheduler.active, committed=self._committed_id(it),
+                                    epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest())
             await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))

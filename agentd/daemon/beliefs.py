@@ -75,7 +75,10 @@ class Beliefs:
         return self.problem is not None and self.position is not None
 
     def alive_peers(self) -> frozenset[int]:
-        return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle)
+        # only vehicles of the current mission are peers: a token seen before it (or for an id it dropped) is not
+        members = None if self.mission is None else {v.id for v in self.mission.vehicles}
+        return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle
+                         and (members is None or v in members))
 
     def fuel_threshold(self) -> float:
         """The safety threshold: f_min plus the fuel to visit the cheapest target and still get home.

@@ -15,6 +15,8 @@ import logging
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from agentd import wire
+from agentd.daemon import plausibility
+from agentd.daemon.plausibility import RateLimitedLog
 from agentd.autopilot import Telemetry
 from agentd.daemon.beliefs import PeerBelief
 from agentd.daemon.catchup import CONSTRAINT_KINDS
@@ -35,57 +37,100 @@ M = TypeVar("M")
 class Inbound:
     """The agent's message handlers (a mixin of ``Agent``: they read and feed its state)."""
 
-    def _drop(self: "Agent", what: str, error: Exception) -> None:
+    def _drop(self: "Agent", what: str, error: Exception | str, reason: str | None = None) -> None:
+        """Count a refused message in ``dropped_messages`` and ``dropped_<reason>``; warn, rate-limited."""
+        reason = reason or getattr(error, "reason", None) or "bad_message"
         self.counters["dropped_messages"] += 1
-        log.warning("message.dropped kind=%s reason=%s", what, error)
+        name = f"dropped_{reason}"
+        self.counters[name] = self.counters.get(name, 0) + 1
+        if not hasattr(self, "_drop_log"):
+            self._drop_log = RateLimitedLog(log)
+        self._drop_log.warning(what, reason, str(error))
+
+    def _members(self: "Agent") -> frozenset[int] | None:
+        """The vehicle ids of the current mission (None while there is none)."""
+        mission = self.beliefs.mission
+        return None if mission is None else frozenset(v.id for v in mission.vehicles)
+
+    def _believable(self: "Agent", what: str, vehicle: int, t: float) -> bool:
+        """A decoded peer message is from a vehicle of the mission, at a time our clock allows; else dropped."""
+        problem = plausibility.member_problem(vehicle, self._members())
+        if problem is not None:
+            self._drop(what, problem, plausibility.UNKNOWN_VEHICLE)
+            return False
+        problem = plausibility.time_problem(t, self.clock.now(), self.clock.speedup)
+        if problem is not None:
+            self._drop(what, f"vehicle {vehicle}: {problem}", plausibility.IMPLAUSIBLE_TIME)
+            return False
+        return True
 
     def _on_proposal(self: "Agent", key: str, payload: bytes) -> None:
-        info = self.keys.parse(key)
-        msg = self._decoded(payload, wire.Proposal, "proposal", info.vehicle if info is not None else -1)
+        msg = self._decoded(payload, wire.Proposal, "proposal", self._key_vehicle(key))
         if msg is None or msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
             return
+        if not self._believable("proposal", msg.vehicle, msg.sent_at):
+            return
+        problem = plausibility.epoch_problem(msg.epoch, self.clock.now(), self.beliefs.mission.epoch_s,
+                                             self.clock.speedup)
+        if problem is not None:
+            return self._drop("proposal", f"vehicle {msg.vehicle}: {problem}", plausibility.FUTURE_EPOCH)
         if msg.revision != self.beliefs.revision:
             self.counters["revision_mismatch"] += 1
             return
         core = from_wire(msg, self.beliefs.problem, self.beliefs.mission)
         if core is None:
-            return self._drop("proposal", PeerProtocolError("names unknown targets"))
+            return self._drop("proposal", f"vehicle {msg.vehicle} names unknown targets", plausibility.UNKNOWN_TARGET)
         self.inbox.put(core)
         self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
+
+    def _key_vehicle(self: "Agent", key: str) -> int:
+        """The vehicle id the key expression names (-1 if none: then no body can match it)."""
+        info = self.keys.parse(key)
+        return info.vehicle if info is not None and isinstance(info.vehicle, int) else -1
 
     def _decoded(self: "Agent", payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None:
         """``payload`` as a ``cls`` message (of ``vehicle``, when given); None once dropped and counted."""
         try:
             msg = wire.decode(payload)
-            if not isinstance(msg, cls) or (vehicle is not None and getattr(msg, "vehicle", None) != vehicle):
-                whose = "" if vehicle is None else f" of vehicle {vehicle}"
-                raise PeerProtocolError(f"not a {cls.TYPE} message{whose}")  # type: ignore[attr-defined]
         except PeerProtocolError as e:
             self._drop(what, e)
+            return None
+        if not isinstance(msg, cls):
+            self._drop(what, f"a {msg.TYPE} message where a {cls.TYPE} belongs", "wrong_type")  # type: ignore[attr-defined]
+            return None
+        if vehicle is not None and getattr(msg, "vehicle", None) != vehicle:
+            # the mTLS ACL lets a vehicle publish only under its own key: the key is who sent it
+            self._drop(what, f"claims vehicle {getattr(msg, 'vehicle', None)} on vehicle {vehicle}'s key",
+                       plausibility.WRONG_SENDER)
             return None
         return msg
 
     def _on_obs(self: "Agent", key: str, payload: bytes) -> None:
-        msg = self._decoded(payload, wire.Observation, "observation")
-        if msg is None:
+        msg = self._decoded(payload, wire.Observation, "observation", self._key_vehicle(key))
+        if msg is None or msg.vehicle == self.vid or not self._believable("observation", msg.vehicle, msg.t):
             return
-        if msg.vehicle != self.vid and (msg.vehicle, msg.seq) not in self._seen_obs:
+        if (msg.vehicle, msg.seq) not in self._seen_obs:
             # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
             self._seen_obs.add((msg.vehicle, msg.seq))
             self.store.append_observation(msg)
             self.queue.put_nowait(PeerObservation(observation=msg))
 
     def _on_state(self: "Agent", key: str, payload: bytes) -> None:
-        msg = self._decoded(payload, wire.VehicleState, "state")
-        if msg is not None and msg.vehicle != self.vid:
+        msg = self._decoded(payload, wire.VehicleState, "state", self._key_vehicle(key))
+        if msg is not None and msg.vehicle != self.vid and self._believable("state", msg.vehicle, msg.t):
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
 
     def _on_alive(self: "Agent", key: str, alive: bool) -> None:
         info = self.keys.parse(key)
-        if info is not None and info.vehicle is not None and info.vehicle != self.vid:
-            self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
-            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
+        if info is None or not isinstance(info.vehicle, int) or info.vehicle == self.vid:
+            return
+        problem = plausibility.member_problem(info.vehicle, self._members())
+        if problem is not None:  # a ghost token must not make the fleet wait for it every round
+            self._drop("liveliness", problem, plausibility.UNKNOWN_VEHICLE)
+            return
+        self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
+        self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
 
     def _verified(self: "Agent", payload: bytes, kind: str) -> Verified | None:
         try:
