@@ -79,7 +79,8 @@ class Agent(Inbound, Catchup):
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
                                          "belief_revision_errors": 0, "loop_restarts": 0}
-        self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
+        self.counters.update({k: v for k, v in store.load_counters().items()
+                              if k in self.counters or k.startswith(("dropped_", "rejected_"))})  # by-reason counts
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
         self._constraints: list[dict[str, Any]] = []  # zone commands (adds, removes) taken for the current mission
