@@ -136,21 +136,23 @@ def main(argv: list[str]) -> int:
 
 
 def timing_network(cfg):  # type: ignore[no-untyped-def]
-    """The verified intention network: the Planning budget from the analysis, or checked against it."""
-    from agentd.timing import default_network, max_safe_planning, require_safe
+    """The intention network with its Planning budget from the exact analysis, or checked against it.
+
+    Pure Python (agentd.timing.exact): a companion computer needs no model checker
+    and no C compiler to boot. SPIN stays the verifier in `agentd verify` and the tests.
+    """
+    from agentd.timing import TimingError, default_network, max_safe_planning_exact, require_safe_exact
 
     net = default_network(deadline=cfg.deadline_s, br_time=cfg.br_time_s, safe_path=cfg.safe_path_s,
                           broker=cfg.broker_s, planning=cfg.planning_s or cfg.tick_s, tick_s=cfg.tick_s)
     if cfg.planning_s is None:
-        budget = max_safe_planning(net)
+        budget = max_safe_planning_exact(net)
         if not math.isfinite(budget) or budget <= 0:
-            from agentd.timing import TimingError
-
             raise TimingError(f"no Planning budget is safe with {net.describe()}")
         net = net.with_planning(budget)
         log.info("timing.planning_budget source=analysis budget_s=%.3f %s", budget, net.describe().replace(" ", "_"))
     else:
-        require_safe(net)
+        require_safe_exact(net)
         log.info("timing.planning_budget source=config budget_s=%.3f verified=safe", cfg.planning_s)
     return net
 

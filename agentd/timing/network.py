@@ -148,6 +148,10 @@ class IntentionNetwork:
                 raise ValueError(f"handoff {h.source}.{h.outcome} sends on unknown channel {h.channel!r}")
             if h.channel == STIMULUS:
                 raise ValueError(f"handoff {h.source}.{h.outcome}: only the Perceptor sends stimuli")
+            if h.channel != COMPLETED and self.target(h.channel) == h.source:
+                # a process cannot rendezvous with itself: the verified model would hold the token forever
+                raise ValueError(f"handoff {h.source}.{h.outcome} sends on its own trigger {h.channel!r}; "
+                                 "route through another intention")
         for name in names:
             if not any(h.source == name for h in self.handoffs):
                 raise ValueError(f"intention {name} has no outcome: it would hold the token forever")

@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass
 
 from agentd.timing.errors import TimingError
-from agentd.timing.network import COMPLETED, STIMULUS, Guard, IntentionNetwork
+from agentd.timing.exact import worst_path
+from agentd.timing.network import IntentionNetwork
 from agentd.timing.spin import Verdict, check, render_trace
 
 
@@ -42,29 +43,10 @@ def _at(net: IntentionNetwork, ticks: int) -> IntentionNetwork:
 def worst_reaction_ticks(net: IntentionNetwork) -> float:
     """Longest stimulus-to-completion path through the table, ticks (inf: unbounded or stuck).
 
-    Plain arithmetic over the routing table under the urgent reading: the first
-    guess of the search, which SPIN then confirms or refutes. Not a verdict.
+    The exact analysis of ``agentd.timing.exact``; here it is the first guess of
+    the search, which SPIN then confirms or refutes.
     """
-    if not net.urgent:
-        return math.inf  # a handoff may wait forever
-    start = next(i.name for i in net.intentions if i.trigger == STIMULUS)
-
-    def longest(name: str, replans: int, path: frozenset[tuple[str, int]]) -> float:
-        if (name, replans) in path:
-            return math.inf  # a loop the replan allowance does not bound
-        rest = -math.inf
-        for h in net.outcomes(name):
-            if h.guard is Guard.REPLAN_LEFT and replans >= net.max_replans:
-                continue
-            if h.guard is Guard.NO_REPLAN_LEFT and replans < net.max_replans:
-                continue
-            used = replans + (h.guard is Guard.REPLAN_LEFT)
-            after = 0.0 if h.channel == COMPLETED else longest(net.target(h.channel), used,
-                                                                   path | {(name, replans)})
-            rest = max(rest, after)
-        return math.inf if rest == -math.inf else net.budget_ticks(name) + rest
-
-    return longest(start, 0, frozenset())
+    return worst_path(net).ticks
 
 
 def _in_time(net: IntentionNetwork, ticks: float) -> bool:
