@@ -1,6 +1,6 @@
 """The ``gcs`` command line: argparse subcommands, config built once, errors mapped to exit codes.
 
-Exit codes (STYLE.md point 11): 0 done; 2 bad operator input (a usage error, a bad
+Exit codes: 0 done; 2 bad operator input (a usage error, a bad
 option value, an invalid mission template or zone, a key file that is not one),
 which is reported before anything is sent; 1 a failure at run time (no vehicle
 answered or took the upload, nothing to report, a file could not be written).

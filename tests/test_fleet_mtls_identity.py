@@ -92,6 +92,9 @@ def test_a_genuine_certificate_cannot_speak_for_another_vehicle(tmp_path: Path) 
                 as_two = wire.encode(wire.Observation(vehicle=2, target="gate", t=now, seq=SPOOF_SEQ))
                 await intruder.publish(k.obs(3), as_two)  # its own key, claiming vehicle 2
                 await intruder.publish(k.obs(2), as_two)  # vehicle 2's key: the ACL refuses the put
+                await intruder.publish(k.proposal(3), wire.encode(wire.Proposal(
+                    vehicle=2, epoch=int(now // 2), round=0, revision=1, committed=None,
+                    itinerary=(wire.Visit(target="gate", eta=now + 20),), utility=1.0, sent_at=now)))
                 await intruder.publish(k.state(3), wire.encode(wire.VehicleState(
                     vehicle=1, t=now, position=(0.0, 0.0), alt=60.0, fuel=1.0, mode="AUTO", intention="Planning",
                     committed=None, epoch=1, revision=1, constraints="")))

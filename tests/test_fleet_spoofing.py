@@ -74,6 +74,12 @@ def test_ghost_tokens_and_spoofed_observations_and_states_are_ignored_and_the_fl
                         (k.state(2), wire.encode(state(2, now + 1e5))),
                         (k.state(1), wire.encode(state(1, now + 1e5))),
                         (k.state(9), wire.encode(state(9, now))),
+                        (k.proposal(2), wire.encode(wire.Proposal(  # vehicle 1's proposal on 2's key
+                            vehicle=1, epoch=int(now // 2), round=0, revision=1, committed=None,
+                            itinerary=(wire.Visit(target="gate", eta=now + 20),), utility=1.0, sent_at=now))),
+                        (k.proposal(9), wire.encode(wire.Proposal(  # a ghost's
+                            vehicle=9, epoch=int(now // 2), round=0, revision=1, committed=None,
+                            itinerary=(wire.Visit(target="gate", eta=now + 20),), utility=1.0, sent_at=now))),
                     ]
                     for key, payload in attacks:
                         await t.publish(key, payload)
