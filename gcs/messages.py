@@ -24,7 +24,8 @@ from typing import Any, Literal
 
 from agentd.errors import MissionError
 from agentd.model.mission import Goal, Mission
-from agentd.model.template import MAX_REVISION, mission_to_dict, parse_no_fly_zone, parse_threat, parse_zone_id
+from agentd.model.bounds import MAX_REVISION
+from agentd.model.template import mission_to_dict, parse_no_fly_zone, parse_threat, parse_zone_id
 from agentd.wire import Command, MissionOffer
 from gcs.errors import UsageError
 

@@ -20,13 +20,10 @@ from shapely.geometry import Polygon as ShapelyPolygon
 from shapely.validation import explain_validity
 
 from agentd.errors import MissionError, mission_errors
+from agentd.model.bounds import MAX_COORD_M, MAX_ID_CHARS, MAX_NAME_CHARS, MAX_POLYGON_POINTS  # noqa: F401
 from agentd.model.mission import Point, Polygon
 
 T = TypeVar("T")
-MAX_ID_CHARS = 64  # ids are shown in status lines, logs and key expressions
-MAX_NAME_CHARS = 128
-MAX_COORD_M = 100_000.0  # a flat east/north frame is only honest within ~100 km of its origin
-MAX_POLYGON_POINTS = 1_000
 MAX_ERRORS = 50  # listed; the rest are counted
 # Unicode categories refused in ids and names: controls (newline, NUL, ESC), format characters
 # (bidi overrides, zero-width joiners), line/paragraph separators, surrogates, private and unassigned

@@ -1,9 +1,12 @@
 """The mission template: YAML (or any plain data) in, a validated ``Mission`` out.
 
 ``parse_mission`` is strict: an unknown key, a wrong type, a missing field or a
-value out of range is one ``MissionError`` naming the source, the field path and
-what was expected; a target or home that cannot be reached without crossing a
-no-fly zone is an ``UnreachableError``. ``mission_to_dict`` is its inverse, so
+value out of range (``agentd.model.bounds``) is a ``MissionError`` naming the
+source, the line, the field path and what was expected, every problem of a
+document reported at once (``MissionErrors``); a target or home that cannot be
+reached without crossing a no-fly zone is an ``UnreachableError``. The
+cross-field and placement rules are in ``_checks.py``, the safe YAML reader in
+``_yaml.py``. ``mission_to_dict`` is its inverse, so
 the GCS and the daemon ship missions as plain maps. The format is documented in
 docs/MISSION.md.
 """
@@ -11,17 +14,15 @@ docs/MISSION.md.
 from __future__ import annotations
 
 import os
-import math
 from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
-from shapely.geometry import Point as ShapelyPoint, Polygon as ShapelyPolygon
-from shapely.validation import explain_validity
-
-from agentd.errors import MissionError, UnreachableError
+from agentd.model._checks import check_horizon, check_holes, check_placement, check_sizes, check_times, unique
 from agentd.model._schema import MAX_NAME_CHARS, Reader, _Skip, describe, join
 from agentd.model._yaml import read_document, read_file
-from agentd.model.geometry import EPSILON, Geometry
+from agentd.model.bounds import (DEFAULT_T_W_STEPS, MAX_ALTITUDE_M, MAX_FUEL, MAX_MISSION_S, MAX_N_NEG,
+                                 MAX_RATE_PIECES, MAX_REVISION, MAX_SPEED_MPS, MAX_STEP_S, MAX_TARGETS,
+                                 MAX_VEHICLES, MAX_WEIGHT, MAX_WINDOW_STEPS, MAX_ZONES)
 from agentd.model.mission import (
     CostModel,
     DsaConfig,
@@ -33,8 +34,6 @@ from agentd.model.mission import (
     NoFlyZone,
     PiecewiseRate,
     PlannerConfig,
-    Point,
-    Polygon,
     Rank,
     Target,
     Threat,
@@ -46,26 +45,7 @@ OPTIONAL = (
     "revision", "altitude_m", "roi_holes", "no_fly_zones", "threats", "nfz_margin_m",
     "t_obs", "step_s", "t_w", "epoch_s", "beta", "dsa", "planner", "fuel", "goal",
 )  # fmt: skip
-DEFAULT_T_W_STEPS = 60
 T = TypeVar("T")
-
-# Bounds of what is plausible (docs/MISSION.md, "Bounds"): past them a value is a typo or an attack,
-# and the planner would build tables or geometry sized by it.
-MAX_TARGETS = 500
-MAX_VEHICLES = 255  # ids are MAVLink system ids, one byte
-MAX_ZONES = 200  # in no_fly_zones, in threats and in roi_holes, each
-MAX_TOTAL_POINTS = 5_000  # vertices of every polygon together: the visibility graph grows with them
-MAX_RATE_PIECES = 100
-MAX_SPEED_MPS = 100.0  # 360 km/h: faster than any surveillance UAV
-MAX_ALTITUDE_M = 10_000.0
-MAX_STEP_S = 60.0
-MAX_WINDOW_STEPS = 3_600  # the planner's tables are sized by the window in steps
-MAX_MISSION_S = 30 * 86_400.0  # p_e pieces start within 30 days
-MAX_N_NEG = 50
-MAX_WEIGHT = 1e6  # costs, penalties, goal weights, fuel burn
-MAX_FUEL = 1e12
-MAX_REVISION = 2**53 - 1  # exact in a double (JSON, msgpack floats); the GCS uses milliseconds since 1970
-
 
 def load_mission(path: str | os.PathLike[str]) -> Mission:
     """Read, parse and validate the mission template at ``path`` (every problem in one MissionError)."""
@@ -78,7 +58,7 @@ def parse_mission(data: object, *, source: str, lines: Mapping[str, int] | None 
     """Validate plain data (as from YAML or msgpack) into a ``Mission``; ``lines`` maps field paths to lines."""
     r = Reader(source, lines)
     mission = r.run(lambda: _mission(r, data))
-    r.run(lambda: _check_placement(r, mission))  # the map needs valid shapes: only once they all are
+    r.run(lambda: check_placement(r, mission))  # the map needs valid shapes: only once they all are
     return mission
 
 
@@ -95,20 +75,20 @@ def _mission(r: Reader, data: object) -> Mission:
     roi = g(lambda: r.polygon(d["roi"], "roi"), None)
     holes = g(lambda: _each(r, d, "roi_holes", r.polygon, max_len=MAX_ZONES, what="hole"), None)
     if roi is not None and holes is not None:
-        g(lambda: _check_holes(r, roi, holes), None)
+        g(lambda: check_holes(r, roi, holes), None)
     no_fly_zones = g(lambda: _each(r, d, "no_fly_zones", lambda v, p: _no_fly_zone(r, v, p), max_len=MAX_ZONES,
                                    what="zone"), None)
     threats = g(lambda: _each(r, d, "threats", lambda v, p: _threat(r, v, p), max_len=MAX_ZONES, what="zone"), None)
     if no_fly_zones is not None and threats is not None:
-        _unique(r, [("no_fly_zones", z.id) for z in no_fly_zones] + [("threats", t.id) for t in threats], "zone")
+        unique(r, [("no_fly_zones", z.id) for z in no_fly_zones] + [("threats", t.id) for t in threats], "zone")
     targets = g(lambda: _each(r, d, "targets", lambda v, p: _target(r, v, p, step_s), min_len=1,
                               max_len=MAX_TARGETS, what="target"), None)
     if targets is not None:
-        _unique(r, [("targets", t.id) for t in targets], "target")
+        unique(r, [("targets", t.id) for t in targets], "target")
     vehicles = g(lambda: _each(r, d, "vehicles", lambda v, p: _vehicle(r, v, p), min_len=1,
                                max_len=MAX_VEHICLES, what="vehicle"), None)
     if vehicles is not None:
-        _unique(r, [("vehicles", v.id) for v in vehicles], "vehicle")
+        unique(r, [("vehicles", v.id) for v in vehicles], "vehicle")
     dsa = g(lambda: _dsa(r, d.get("dsa", {}), epoch_s), None)
     fields = dict(
         name=g(lambda: r.string(d["name"], "name", max_len=MAX_NAME_CHARS), None),
@@ -123,55 +103,18 @@ def _mission(r: Reader, data: object) -> Mission:
         nfz_margin_m=g(lambda: r.number(d.get("nfz_margin_m", 0.0), "nfz_margin_m", low=0, high=10_000), None),
     )
     if t_w is not None and epoch_s is not None:
-        g(lambda: _check_times(r, t_w, epoch_s, t_obs, dsa), None)
+        g(lambda: check_times(r, t_w, epoch_s, t_obs, dsa), None)
     parts = (roi, holes, no_fly_zones, threats, targets, vehicles)
     if all(p is not None for p in parts):
-        g(lambda: _check_sizes(r, roi, holes, no_fly_zones, threats), None)
+        g(lambda: check_sizes(r, roi, holes, no_fly_zones, threats), None)
         if v0 is not None and t_w is not None and t_obs is not None:
-            g(lambda: _check_horizon(r, roi, targets, v0, t_w, t_obs, epoch_s or step, step), None)
+            g(lambda: check_horizon(r, roi, targets, v0, t_w, t_obs, epoch_s or step, step), None)
     r.need(step_s, t_w, epoch_s, t_obs, v0, dsa, *parts, *fields.values())
     if r.failed:
         raise _Skip
     return Mission(roi=roi, roi_holes=holes, targets=targets, no_fly_zones=no_fly_zones, threats=threats,
                    vehicles=vehicles, t_obs=t_obs, v0=v0, step_s=step_s, t_w=t_w, epoch_s=epoch_s, dsa=dsa,
                    **fields)  # type: ignore[arg-type]
-
-
-def _check_times(r: Reader, t_w: float, epoch_s: float, t_obs: float | None, dsa: DsaConfig | None) -> None:
-    """The window holds an epoch and an observation; an epoch holds every negotiation round."""
-    if t_w < epoch_s:
-        r.guard(lambda: r.fail("t_w", f"expected a planning window at least one epoch long (epoch_s = "
-                               f"{epoch_s:g} s), got {t_w:g}"), None)
-    if t_obs is not None and t_obs > t_w:
-        r.guard(lambda: r.fail("t_obs", f"expected an observation no longer than the planning window (t_w = "
-                               f"{t_w:g} s), got {t_obs:g}"), None)
-    if dsa is not None:
-        rounds = dsa.n_neg + 1  # the N_neg rounds and the commit round
-        if rounds * dsa.round_timeout_s > epoch_s:
-            r.fail("dsa.round_timeout_s", f"expected the {rounds} rounds of an epoch (dsa.n_neg + the commit "
-                   f"round) to fit in epoch_s = {epoch_s:g} s, i.e. at most {epoch_s / rounds:.3g} s each, "
-                   f"got {dsa.round_timeout_s:g}")
-
-
-def _check_sizes(r: Reader, roi: Polygon, holes: tuple[Polygon, ...], nfz: tuple[NoFlyZone, ...],
-                 threats: tuple[Threat, ...]) -> None:
-    """Bound the vertices of every polygon together: free-space geometry grows with them."""
-    total = len(roi) + sum(map(len, holes)) + sum(len(z.polygon) for z in nfz) + sum(len(t.polygon) for t in threats)
-    if total > MAX_TOTAL_POINTS:
-        r.fail("", f"expected at most {MAX_TOTAL_POINTS} polygon points in roi, roi_holes, no_fly_zones and "
-               f"threats together, got {total}")
-
-
-def _check_horizon(r: Reader, roi: Polygon, targets: tuple[Target, ...], v0: float, t_w: float, t_obs: float,
-                   epoch_s: float, step_s: float) -> None:
-    """Refuse a window longer than any useful plan: one vehicle visiting every target over the longest leg."""
-    xs, ys = [p[0] for p in roi], [p[1] for p in roi]
-    longest_leg_s = math.hypot(max(xs) - min(xs), max(ys) - min(ys)) / v0
-    # never below the default window: a small mission keeps the default whatever its size
-    useful = max(epoch_s, DEFAULT_T_W_STEPS * step_s, (len(targets) + 1) * (longest_leg_s + t_obs))
-    if t_w > useful:
-        r.fail("t_w", f"expected a window no longer than a useful plan: {useful:.0f} s visits all "
-               f"{len(targets)} targets one after another over the roi's diagonal at v0 = {v0:g} m/s; got {t_w:g}")
 
 
 def mission_to_dict(m: Mission) -> dict[str, Any]:
@@ -384,80 +327,3 @@ def _goal(r: Reader, value: object) -> GoalConfig:
     if not any(w.values()):
         r.fail("goal", "expected at least one weight > 0 for kind: weighted")
     return GoalConfig(kind=kind, **w)  # type: ignore[arg-type]
-
-
-def _unique(r: Reader, items: list[tuple[str, object]], what: str) -> None:
-    seen: dict[object, str] = {}
-    counters: dict[str, int] = {}
-    for field, ident in items:
-        i = counters[field] = counters.get(field, -1) + 1
-        here = f"{field}[{i}].id"
-        if ident in seen:
-            r.guard(lambda: r.fail(here, f"expected a unique {what} id, {ident!r} is already used by {seen[ident]}"),
-                    None)
-        else:
-            seen[ident] = here
-
-
-def _check_holes(r: Reader, roi: Polygon, holes: tuple[Polygon, ...]) -> None:
-    outer = ShapelyPolygon(roi)
-    for i, h in enumerate(holes):
-        if not ShapelyPolygon(h).within(outer):
-            r.guard(lambda: r.fail(join("roi_holes", i), "expected a hole that lies inside the roi"), None)
-    if r.failed:
-        return
-    whole = ShapelyPolygon(roi, holes)
-    if not whole.is_valid:
-        r.fail("roi_holes", f"expected holes that neither overlap nor share an edge: {explain_validity(whole)}")
-
-
-def _check_placement(r: Reader, m: Mission) -> None:
-    """Every target and home lies in free space, all in one connected part of it, within the fuel's reach."""
-    geometry = Geometry.from_mission(m)
-    places = [(join(join("vehicles", i), "home"), v.home) for i, v in enumerate(m.vehicles)]
-    places += [(join(join("targets", i), "position"), t.position) for i, t in enumerate(m.targets)]
-    for path, p in places:
-        if not geometry.is_free(p):
-            r.guard(lambda: r.fail(path, f"expected a point in free space: {_why_not_free(m, p)}"), None)
-    if r.failed:
-        return
-    ref_path, ref = places[0]
-    for path, p in places[1:]:
-        if not geometry.reachable(ref, p):
-            why = "without crossing a no-fly zone or its margin"
-            r.guard(lambda: r.fail(path, f"point {list(p)} cannot be reached from {ref_path} {list(ref)} {why}",
-                                   UnreachableError), None)
-    if not r.failed:
-        _check_fuel(r, m, geometry)
-
-
-def _check_fuel(r: Reader, m: Mission, geometry: Geometry) -> None:
-    """With fuel constraints on, every vehicle can fly to at least one target and back on its usable fuel."""
-    if m.fuel.burn_per_m <= 0:
-        return
-    usable = m.fuel.capacity - m.fuel.f_min
-    for i, v in enumerate(m.vehicles):
-        nearest = min(m.targets, key=lambda t: geometry.distance(v.home, t.position))
-        round_trip = geometry.distance(v.home, nearest.position) + geometry.distance(nearest.position, v.home)
-        if round_trip * m.fuel.burn_per_m > usable:
-            r.guard(lambda: r.fail("fuel.capacity", f"expected fuel for at least one visit: vehicles[{i}] (id {v.id}) "
-                                   f"needs {round_trip * m.fuel.burn_per_m:.4g} units to reach its nearest target "
-                                   f"{nearest.id!r} ({round_trip:.0f} m there and back) but has "
-                                   f"{usable:.4g} above the reserve"), None)
-
-
-def _why_not_free(m: Mission, p: Point) -> str:
-    pt = ShapelyPoint(p)
-    if ShapelyPolygon(m.roi).distance(pt) > EPSILON:
-        return f"{list(p)} is outside the roi"
-    for i, h in enumerate(m.roi_holes):
-        if ShapelyPolygon(h).contains(pt):
-            return f"{list(p)} is inside roi_holes[{i}]"
-    inside = [z for z in m.no_fly_zones if ShapelyPolygon(z.polygon).contains(pt)]
-    if inside:
-        return f"{list(p)} is inside no-fly zone {inside[0].id!r}"
-    if not m.no_fly_zones:
-        return f"{list(p)} is not inside the roi"
-    nearest = min(m.no_fly_zones, key=lambda z: ShapelyPolygon(z.polygon).distance(pt))
-    gap = ShapelyPolygon(nearest.polygon).distance(pt)
-    return f"{list(p)} is {gap:.3g} m from no-fly zone {nearest.id!r}, inside its {m.nfz_margin_m:g} m safety margin"
