@@ -26,6 +26,7 @@ altitudes metres, fuel in the mission's fuel units.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import MISSING, dataclass, fields
 from typing import Any, ClassVar, Literal, Mapping
 
@@ -39,9 +40,13 @@ MAX_ID = 128  # characters in a target id, mode, intention or sender name
 MAX_ITINERARY = 512  # visits in one proposal
 MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)
 MAX_CONSTRAINTS = 256  # signed commands in one constraint set
+MAX_TIME_S = 1e9  # |mission seconds| in any time field (~31 years): past it a time is garbage, not a clock
+MAX_ROUND = 1_000  # negotiation rounds in one epoch (the template allows at most 50 + the commit round)
+MAX_COORD_M = 1e7  # |east|, |north| of a reported position (templates are bounded to 100 km)
 DIGEST_HEX = 16  # characters of a constraint-set digest
 COMMAND_KINDS = ("threat_add", "nfz_add", "threat_remove", "nfz_remove", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
+_FLEET = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # as agentd.transport.keys.check_fleet
 
 
 class MessageRejected(PeerProtocolError):
@@ -70,6 +75,14 @@ def _num(name: str, v: Any) -> float:
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {v}")
     return float(v)
+
+
+def _time(name: str, v: Any, lo: float = -MAX_TIME_S) -> float:
+    """A finite time in mission seconds within [lo, MAX_TIME_S]."""
+    x = _num(name, v)
+    if not lo <= x <= MAX_TIME_S:
+        raise ValueError(f"{name} must be in [{lo:g}, {MAX_TIME_S:g}] mission seconds, got {x:g}")
+    return x
 
 
 def _str(name: str, v: Any) -> str:
@@ -117,6 +130,17 @@ def _digest(name: str, v: Any) -> str:
     return v
 
 
+def _fleet(v: Any) -> str:
+    if type(v) is not str or not _FLEET.match(v):
+        raise ValueError(f"fleet must be 1..64 characters of [A-Za-z0-9_-], got {_short(v)}")
+    return v
+
+
+def _short(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _sender(v: Any) -> int | str:
     if type(v) is int:
         return _int("from", v)
@@ -156,7 +180,7 @@ class Visit:
 
     def __post_init__(self) -> None:
         _str("visit.target", self.target)
-        _set(self, "eta", _num("visit.eta", self.eta))
+        _set(self, "eta", _time("visit.eta", self.eta, lo=0.0))  # mission time never runs before 0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -180,6 +204,8 @@ class Proposal:
         _int("vehicle", self.vehicle)
         _int("epoch", self.epoch)
         _int("round", self.round)
+        if self.round > MAX_ROUND:
+            raise ValueError(f"round must be <= {MAX_ROUND}, got {self.round}")
         _int("revision", self.revision)
         _opt_str("committed", self.committed)
         if not isinstance(self.itinerary, (tuple, list)):
@@ -191,7 +217,7 @@ class Proposal:
                 raise ValueError(f"itinerary[{i}] must be a Visit, got {type(visit).__name__}")
         _set(self, "itinerary", tuple(self.itinerary))
         _set(self, "utility", _num("utility", self.utility))
-        _set(self, "sent_at", _num("sent_at", self.sent_at))
+        _set(self, "sent_at", _time("sent_at", self.sent_at))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -207,7 +233,7 @@ class Observation:
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _str("target", self.target)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         _int("seq", self.seq)
 
 
@@ -232,14 +258,17 @@ class VehicleState:
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         _set(self, "echo", _echo_in(self.echo))
         if self.revision is not None:
             _int("revision", self.revision)
         _digest("constraints", self.constraints)
         if not isinstance(self.position, (tuple, list)) or len(self.position) != 2:
             raise ValueError("position must be a pair (east, north)")
-        _set(self, "position", (_num("position.east", self.position[0]), _num("position.north", self.position[1])))
+        east, north = _num("position.east", self.position[0]), _num("position.north", self.position[1])
+        if max(abs(east), abs(north)) > MAX_COORD_M:
+            raise ValueError(f"position must be within {MAX_COORD_M:g} m of the origin, got ({east:g}, {north:g})")
+        _set(self, "position", (east, north))
         _set(self, "alt", _num("alt", self.alt))
         _set(self, "fuel", _num("fuel", self.fuel))
         _str("mode", self.mode)
@@ -250,22 +279,24 @@ class VehicleState:
 
 @dataclass(frozen=True, kw_only=True)
 class MissionOffer:
-    """A signed mission template (the dict of ``agentd.model.template.mission_to_dict``)."""
+    """A signed mission template (the dict of ``agentd.model.template.mission_to_dict``) for one fleet."""
 
     TYPE: ClassVar[str] = "mission"
     revision: int
     mission: dict[str, Any]
     issued_at: float
+    fleet: str  # the fleet it is signed for: a vehicle of another fleet refuses it (one key may serve several)
 
     def __post_init__(self) -> None:
         _int("revision", self.revision)
+        _fleet(self.fleet)
         _set(self, "mission", _map("mission", self.mission))
         _set(self, "issued_at", _num("issued_at", self.issued_at))
 
 
 @dataclass(frozen=True, kw_only=True)
 class Command:
-    """A signed operator command to one vehicle or to ``"all"``."""
+    """A signed operator command to one vehicle or to ``"all"`` of one fleet, optionally of one mission revision."""
 
     TYPE: ClassVar[str] = "command"
     revision: int
@@ -273,9 +304,14 @@ class Command:
     kind: str
     args: dict[str, Any]
     issued_at: float
+    fleet: str  # the fleet it is signed for: a vehicle of another fleet refuses it
+    mission_revision: int | None  # the mission revision it applies to; None: whichever the vehicle flies
 
     def __post_init__(self) -> None:
         _int("revision", self.revision)
+        _fleet(self.fleet)
+        if self.mission_revision is not None:
+            _int("mission_revision", self.mission_revision)
         if self.target_vehicle != "all" and (type(self.target_vehicle) is not int or self.target_vehicle < 0):
             raise ValueError(f"target_vehicle must be a vehicle id or 'all', got {self.target_vehicle!r}")
         if self.kind not in COMMAND_KINDS:
@@ -302,7 +338,7 @@ class StatusReply:
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
-        _set(self, "t", _num("t", self.t))
+        _set(self, "t", _time("t", self.t))
         _set(self, "status", _map("status", self.status))
 
 

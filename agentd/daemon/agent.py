@@ -86,7 +86,8 @@ class Agent(Inbound, Catchup):
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
                                          "belief_revision_errors": 0, "loop_restarts": 0}
-        self.counters.update({k: v for k, v in store.load_counters().items() if k in self.counters})
+        self.counters.update({k: v for k, v in store.load_counters().items()
+                              if k in self.counters or k.startswith(("dropped_", "rejected_"))})  # by-reason counts
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
         self._constraints: list[dict[str, Any]] = []  # zone commands (adds, removes) taken for the current mission
@@ -249,7 +250,8 @@ class Agent(Inbound, Catchup):
             it = b.itinerary
             msg = wire.VehicleState(vehicle=self.vid, t=self.clock.now(), position=b.position, alt=b.alt or 0.0,
                                     fuel=b.fuel if b.fuel is not None else 0.0, mode=b.mode,
-                                    intention=self.scheduler.active, committed=self._committed_id(it), epoch=b.epoch,
+                                    intention=self.scheduler.active, committed=self._committed_id(it),
+                                    epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()))
             await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
