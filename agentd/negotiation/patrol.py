@@ -42,6 +42,9 @@ from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
 
 
+STALE_FACTOR = 2.5  # a target unobserved this many times its planned gap means the plans disagree
+
+
 class State(enum.Enum):
     IDLE = "idle"
     AWAIT_PROPOSALS = "await_proposals"
@@ -97,6 +100,9 @@ class PatrolNegotiator:
         self._next: tuple[int, int, int] | None = None  # (route position, target, scheduled completion)
         self._collisions = 0
         self._taking: dict[int, int] = {}  # epoch of each peer's latest proposal taking a new commitment
+        self._gaps: dict[int, float] = {}  # the plan's longest planned gap per target
+        self._installed_at = 0
+        self.stale_plans = 0  # plans dropped because a target waited far past its planned gap
 
     @property
     def epoch(self) -> int:
@@ -163,6 +169,28 @@ class PatrolNegotiator:
         """Adopt a plan built for ``key``; my slot is joined anew."""
         self.plan, self.plan_key, self.wanted = plan, key, None
         self._pos = self._next = None
+        self._gaps = plan.planned_gaps()
+        self._installed_at = self._now
+
+    def _check_plan(self, now: int, last_obs: Sequence[int]) -> None:
+        """Plan again if a target has waited far past its planned gap: the vehicles' plans must disagree.
+
+        Plans derived from different knowledge (a partition healing, a late
+        joiner) can leave a target to a vehicle that believes another has it.
+        Every vehicle sees the same observations, so they all notice at about
+        the same epoch and rebuild from what they now know alike. At most once
+        per ``STALE_FACTOR`` x the longest planned gap.
+        """
+        if self.plan is None or not self._gaps:
+            return
+        longest = max(self._gaps.values())
+        if now - self._installed_at < STALE_FACTOR * longest:
+            return
+        for k, gap in self._gaps.items():
+            if k < len(last_obs) and now - last_obs[k] > STALE_FACTOR * gap:
+                self.plan_key = None  # the next aligned epoch rebuilds it
+                self.stale_plans += 1
+                return
 
     # ---------------------------------------------------------------- the exchange
 
@@ -179,6 +207,7 @@ class PatrolNegotiator:
         self.state = State.AWAIT_PROPOSALS
         self._epoch, self._now, self._situation = epoch, now, situation
         members = alive if alive is not None else frozenset(self.problem.homes)
+        self._check_plan(now, last_obs)
         self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
         visits: list[Visit] = [situation.committed] if situation.committed is not None else []

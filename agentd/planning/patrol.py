@@ -74,6 +74,19 @@ class PatrolPlan:
     groups: tuple[Group, ...]
     predicted: float  # predicted steady-state mean ECI of the fleet (sum over targets, per step)
 
+    def planned_gaps(self) -> dict[int, float]:
+        """Each target's longest planned gap between two visits (steps), in steady state."""
+        out: dict[int, float] = {}
+        for g in self.groups:
+            period = g.cycle / len(g.vehicles)
+            seen: dict[int, list[float]] = {}
+            for k, p in zip(g.route, g.phase):
+                seen.setdefault(k, []).append(p % period)
+            for k, ps in seen.items():
+                ps.sort()
+                out[k] = max([b - a for a, b in zip(ps, ps[1:])] + [ps[0] + period - ps[-1]])
+        return out
+
     def slot(self, vehicle: int) -> tuple[Group, int] | None:
         for g in self.groups:
             if vehicle in g.vehicles:
