@@ -139,8 +139,9 @@ def test_require_safe_refuses_an_unsafe_budget_clearly() -> None:
     assert "2 s" in message and "DEADLINE MISSED" in message
 
 
-def test_each_check_is_fast_and_small() -> None:
+def test_each_check_stays_small() -> None:
+    """The state space stays small (its time is measured by bench/bench_verify.py, not asserted here)."""
     verdict = check(default_network(planning=2), cache=False)
-    assert verdict.safe and verdict.states < 1000 and verdict.seconds < 5.0
+    assert verdict.safe and verdict.states < 1000
     fine = check(default_network(planning=2, tick_s=0.01), cache=False)
-    assert fine.safe and fine.states < 20000 and fine.seconds < 5.0
+    assert fine.safe and fine.states < 20000
