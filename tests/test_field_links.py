@@ -13,9 +13,7 @@ records, what a user relies on:
 * no double commitment: no two vehicles' commitment intervals to one target
   overlap (``commitment.start`` / ``commitment.end`` in the daemons' logs).
 
-The tests that today's negotiator fails are marked xfail (not strict) until
-the pipelined negotiator lands. Needs root (namespaces, iptables); skipped
-only when not root.
+Needs root (namespaces, iptables); skipped only when not root.
 """
 
 from __future__ import annotations
@@ -45,7 +43,7 @@ MIN_OBS_PER_MIN = 25.0  # about half the clean rate: "keeps observing", not "unh
 # least likely targets planned gaps of up to 61 s once the tower gets busier at 300 s (and re-plans then);
 # the bound allows one re-plan's transient on top: about 2.5x the longest planned gap.
 STARVE_S = 150.0
-NEEDS_PIPELINE = pytest.mark.xfail(strict=False, reason="needs the pipelined negotiator")
+RECONNECT_S = 10.0  # wall seconds for the halves to meet again after a heal (Zenoh's 1 s connect retry, and load)
 
 
 @pytest.fixture(scope="module")
@@ -121,21 +119,18 @@ def test_status_shows_the_link_figures_of_every_peer(links: tuple[Netns, Fleet])
             assert l["rtt_ms_p50"] is not None and l["rtt_ms_p50"] >= 39.0, (vid, peer, l)
 
 
-@NEEDS_PIPELINE
 def test_50_ms_one_way_delay(links: tuple[Netns, Fleet]) -> None:
     net, fleet = links
     net.set_links(delay_ms=50, among=VEHICLES)
     check_window(fleet)
 
 
-@NEEDS_PIPELINE
 def test_100_ms_one_way_delay(links: tuple[Netns, Fleet]) -> None:
     net, fleet = links
     net.set_links(delay_ms=100, among=VEHICLES)
     check_window(fleet)
 
 
-@NEEDS_PIPELINE
 def test_10_percent_loss_and_50_ms(links: tuple[Netns, Fleet]) -> None:
     net, fleet = links
     net.set_links(delay_ms=50, loss=0.10, among=VEHICLES)
@@ -153,12 +148,21 @@ def test_partition_2_2_then_heal(links: tuple[Netns, Fleet]) -> None:
     assert {v for v, _, _ in during} & {1, 2} and {v for v, _, _ in during} & {3, 4}, \
         f"a half stopped observing during the cut: {during}"
     net.heal()
-    # The halves meet again within the 1 s connect retry; then 2 epochs to settle who keeps what.
-    merged_by = fleet.mission_time() + 1.0 * SPEEDUP + 2 * epoch_s
+    healed_wall = time.monotonic()
+
+    def met() -> bool:  # every daemon sees all its peers alive again
+        st = statuses(fleet)
+        return set(st) == set(VEHICLES) and all(set(s["peers_alive"]) == set(VEHICLES) - {v} for v, s in st.items())
+
+    deadline = healed_wall + RECONNECT_S
+    while not met():
+        assert time.monotonic() < deadline, f"the halves had not met {RECONNECT_S:g} s after the heal"
+        time.sleep(0.25)
+    # once the halves hear each other, 2 epochs settle who keeps what: no double commitment may start after that
+    merged_by = fleet.mission_time() + 2 * epoch_s
     check_window(fleet, doubles_after=merged_by)
 
 
-@NEEDS_PIPELINE
 def test_a_vehicle_frozen_15_s_is_not_flown_into(links: tuple[Netns, Fleet]) -> None:
     """SIGSTOP one daemon 15 s: its autopilot holds at its target; no peer may commit to that target meanwhile."""
     _, fleet = links
