@@ -10,18 +10,19 @@ only when not root.
 
 from __future__ import annotations
 
-import json
 import os
+import re
 import statistics
 import subprocess
-import sys
 import time
+from datetime import datetime
 from pathlib import Path
 
 import pytest
 
 from sitl.fleet import Fleet
 from sitl.netns import GCS, Netns, available
+from sitl.testing import wait_until
 
 pytestmark = [pytest.mark.netns,
               pytest.mark.skipif(os.geteuid() != 0, reason="network namespaces need root")]
@@ -91,66 +92,45 @@ def test_bad_link_values_are_refused() -> None:
         Netns(hosts=[0, 2])
 
 
-# A status watcher in the GCS namespace: one Zenoh session, a status query every 0.25 s, one JSON line each.
-WATCH = r"""
-import asyncio, json, sys, time
-from agentd import wire
-from agentd.transport.keys import Keys
-from agentd.transport.zenoh_transport import ZenohTransport, make_config
+PRESENCE = re.compile(r"^(\S+ \S+) v(\d+) INFO \S+ peer\.(up|down) vehicle=(\d+)", re.M)
 
-async def main(fleet, seconds, endpoints):
-    t = await ZenohTransport.open(make_config(listen=[], connect=endpoints))
-    end = time.time() + seconds
-    while time.time() < end:
-        replies = await t.query(Keys(fleet).status(), timeout=0.5)
-        out = {}
-        for _, p in replies:
-            m = wire.decode(p)
-            if isinstance(m, wire.StatusReply):
-                out[m.vehicle] = m.status.get("peers_alive")
-        print(json.dumps({"t": time.time(), "alive": out}), flush=True)
-        await asyncio.sleep(0.25)
-    await t.close()
 
-asyncio.run(main(sys.argv[1], float(sys.argv[2]), sys.argv[3:]))
-"""
+def presence(fleet: Fleet) -> list[tuple[float, int, str, int]]:
+    """(wall time, daemon, "up"/"down", peer) of every presence change the daemons logged."""
+    out = []
+    for vid in fleet.vehicles:
+        for stamp, me, what, peer in PRESENCE.findall(fleet.log(f"agentd-{vid}")):
+            t = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
+            out.append((t, int(me), what, int(peer)))
+    return out
+
+
+def last_change(fleet: Fleet, pairs: set[tuple[int, int]], what: str, since: float) -> float | None:
+    """When the last of ``pairs`` (daemon, peer) logged ``what`` after ``since``; None while one has not."""
+    times: dict[tuple[int, int], float] = {}
+    for t, me, w, peer in presence(fleet):
+        if w == what and t >= since and (me, peer) in pairs:
+            times.setdefault((me, peer), t)
+    return max(times.values()) if set(times) == pairs else None
 
 
 def test_a_peer_across_a_cut_is_dropped_within_about_one_lease(tmp_path: Path) -> None:
     vehicles = [1, 2, 3, 4]
+    across = {(a, b) for a in vehicles for b in vehicles if (a <= 2) != (b <= 2)}
     with Netns(hosts=[*vehicles, GCS]) as n, \
             Fleet(mission=MISSION, workdir=tmp_path, vehicles=vehicles, speedup=5.0, netns=n) as fleet:
-        watch = subprocess.Popen(n.exec_argv(GCS, [sys.executable, "-c", WATCH, fleet.fleet, "90",
-                                                   *[fleet.endpoint(v) for v in vehicles]]),
-                                 stdout=subprocess.PIPE, text=True)
-        try:
-            assert watch.stdout is not None
-            full = {v: sorted(set(vehicles) - {v}) for v in vehicles}
-
-            def until(pred, timeout: float) -> float | None:
-                """The watcher's time of the first sample for which ``pred(alive)`` holds."""
-                deadline = time.monotonic() + timeout
-                while time.monotonic() < deadline:
-                    line = watch.stdout.readline()
-                    if not line:
-                        return None
-                    sample = json.loads(line)
-                    if pred({int(k): v for k, v in sample["alive"].items()}):
-                        return float(sample["t"])
-                return None
-
-            assert until(lambda a: a == full, 60) is not None, fleet.log("agentd-1")[-2000:]
-            cut_at = time.time()
-            n.partition([1, 2], [3, 4])
-            halves = {1: [2], 2: [1], 3: [4], 4: [3]}
-            dropped = until(lambda a: a == halves, 15)
-            assert dropped is not None, "the peers across the cut were never dropped"
-            # lease 1 s; plus the watcher's 0.25 s period and its query time
-            assert dropped - cut_at < 2.5, f"dropped after {dropped - cut_at:.2f} s"
-            heal_at = time.time()
-            n.heal()
-            merged = until(lambda a: a == full, 15)
-            assert merged is not None and merged - heal_at < 4.0, "the halves did not see each other again"
-        finally:
-            watch.kill()
-            watch.wait(5)
+        everyone = {(a, b) for a in vehicles for b in vehicles if a != b}
+        assert wait_until(lambda: last_change(fleet, everyone, "up", 0.0), 60), presence(fleet)
+        time.sleep(2.0)
+        cut_at = time.time()
+        n.partition([1, 2], [3, 4])
+        dropped = wait_until(lambda: last_change(fleet, across, "down", cut_at), 20, every=0.2)
+        assert dropped, f"the peers across the cut were never dropped: {presence(fleet)}"
+        # lease 1 s; it took ~10 s while each pair was dialed from both sides
+        assert dropped - cut_at < 2.0, f"dropped {dropped - cut_at:.2f} s after the cut"
+        same = {(a, b) for a, b in everyone - across}
+        assert not [p for p in presence(fleet) if p[0] >= cut_at and (p[1], p[3]) in same], "a half split up"
+        heal_at = time.time()
+        n.heal()
+        merged = wait_until(lambda: last_change(fleet, across, "up", heal_at), 20, every=0.2)
+        assert merged and merged - heal_at < 4.0, f"the halves did not meet again: {presence(fleet)}"
