@@ -92,7 +92,7 @@ def test_bad_link_values_are_refused() -> None:
         Netns(hosts=[0, 2])
 
 
-PRESENCE = re.compile(r"^(\S+ \S+) v(\d+) INFO \S+ peer\.(up|down) vehicle=(\d+)", re.M)
+PRESENCE = re.compile(r"^(\S+ \S+) v(\d+) INFO \S+ liveliness\.(up|down) key=\S+/v/(\d+)/alive", re.M)
 
 
 def presence(fleet: Fleet) -> list[tuple[float, int, str, int]]:

@@ -87,7 +87,7 @@ class Inbound:
         info = self.keys.parse(key)
         if info is not None and info.vehicle is not None and info.vehicle != self.vid:
             self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
-            log.info("peer.%s vehicle=%d", "up" if alive else "down", info.vehicle)  # what the lease decided, when            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
+            self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
 
     def _verified(self: "Agent", payload: bytes, kind: str) -> Verified | None:
         try:

@@ -275,6 +275,7 @@ class ZenohTransport:
         decl: Declaration
 
         def notify(key: str, alive: bool) -> None:
+            log.info("liveliness.%s key=%s", "up" if alive else "down", key)  # what the lease decided, and when
             if not decl.closed:
                 run_handler(self.counters, "liveliness", key, handler, key, alive)
 
