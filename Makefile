@@ -9,6 +9,8 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml tests/requirements-mavproxy.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	@command -v gcc >/dev/null 2>&1 || { echo "installing gcc and python3-dev (NetfilterQueue, in .[test], builds from source)"; \
+	  (apt-get update -qq && apt-get install -y -qq gcc python3-dev) >/dev/null || echo "warning: could not install gcc"; }
 	@command -v iptables >/dev/null 2>&1 && test -e /usr/include/libnetfilter_queue/libnetfilter_queue.h || { \
 	  echo "installing iptables and libnetfilter-queue-dev (the network-namespace field-link tests and bench)"; \
 	  (apt-get update -qq && apt-get install -y -qq iptables iproute2 libnetfilter-queue-dev) >/dev/null \
