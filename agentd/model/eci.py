@@ -11,15 +11,19 @@ linear ``c × d × step_s``). The utility of the target at ``t`` is
 ``beta ** ECI(L, t)`` (eq. 9, "since the last observation" reading; see
 docs/MODEL.md). When ``P`` is constant in time, ``ECI(L, t)`` depends only on
 the gap ``n = t - L``; ``GapTable`` then caches ``beta ** ECI(n)`` and its
-prefix sums so the planner's marginal gains are O(1) lookups.
+prefix sums so the planner's marginal gains are O(1) lookups. A piecewise
+``P`` uses the closed forms of ``agentd.model.rates`` instead of summing step
+by step (O(pieces spanned) per call, amortised O(1) for a linear cost).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 from agentd.model.mission import Mission, Target
+from agentd.model.rates import RateProfile, SuffixRows, constant_cost_gain
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -43,14 +47,14 @@ class EventModel:
     def stationary(self) -> bool:
         return len(self.p) == 1
 
+    @cached_property
+    def profile(self) -> RateProfile:
+        """The piecewise rate with its closed-form sums (built once per model)."""
+        return RateProfile(self.starts, self.p)
+
     def p_at(self, s: int) -> float:
-        value = self.p[0]
-        for start, v in zip(self.starts, self.p):
-            if s >= start:
-                value = v
-            else:
-                break
-        return value
+        """The event probability of step ``s``."""
+        return self.p[self.profile.piece_at(s)]
 
     def cost(self, d: int) -> float:
         return self.c * d if self.linear else self.c
@@ -63,7 +67,9 @@ class EventModel:
         if self.stationary:
             p = self.p[0]
             return p * self.c * (n * (n + 1) / 2.0 if self.linear else n)
-        return sum(self.p_at(s) * self.cost(t - s) for s in range(last, t))
+        if self.linear:
+            return self.c * self.profile.delay_mass(last, t)
+        return self.c * self.profile.mass(last, t)
 
 
 @dataclass
@@ -104,6 +110,8 @@ class UtilityModel:
         self.models = models
         self.beta = beta
         self._tables = tuple(GapTable(model=m, beta=beta) if m.stationary else None for m in models)
+        self._ln_beta = math.log(beta)
+        self._pieces = tuple(None if m.stationary or not m.linear else _LinearPieces(m, beta) for m in models)
 
     def utility(self, k: int, last: int, t: int) -> float:
         """Eq. 9: ``beta ** ECI_k(last, t)``."""
@@ -123,7 +131,41 @@ class UtilityModel:
             with_obs = table.prefix(window_end - obs)
             without = table.prefix(window_end - last) - table.prefix(obs - last - 1)
             return with_obs - without
+        if last > obs:  # not a planner's question (observations complete after the last one); defined anyway
+            return self.direct_gain(k, last, obs, window_end)
+        model = self.models[k]
+        if not model.linear:
+            return constant_cost_gain(model.profile, model.c, self._ln_beta, last, obs, window_end)
+        pieces = self._pieces[k]
+        assert pieces is not None
+        return pieces.window_sum(obs, obs, window_end) - pieces.window_sum(last, obs, window_end)
+
+    def direct_gain(self, k: int, last: int, obs: int, window_end: int) -> float:
+        """``gain`` by its definition, one utility per step (the reference the fast forms are tested against)."""
+        if obs > window_end:
+            return 0.0
         return sum(self.utility(k, obs, t) - self.utility(k, last, t) for t in range(obs, window_end + 1))
+
+
+class _LinearPieces:
+    """Window sums of ``beta ** ECI(a, t)`` for a linear-cost target with a piecewise rate."""
+
+    def __init__(self, model: EventModel, beta: float) -> None:
+        self.profile = model.profile
+        ln_beta, c, profile = math.log(beta), model.c, model.profile
+        # inside one piece the model is stationary: that rate's table answers in O(1)
+        self.tables = tuple(GapTable(model=EventModel(starts=(0,), p=(p,), linear=True, c=c), beta=beta)
+                            for p in model.p)
+        self.rows = SuffixRows(lambda a, t: math.exp(ln_beta * c * profile.delay_mass(a, t)))
+
+    def window_sum(self, a: int, lo: int, end: int) -> float:
+        """``sum_{t=lo}^{end} beta ** ECI(a, t)`` for ``a <= lo``."""
+        starts = self.profile.starts
+        j = self.profile.piece_at(a)
+        if j + 1 >= len(starts) or end <= starts[j + 1]:  # every step a..end-1 has piece j's rate
+            table = self.tables[j]
+            return table.prefix(end - a) - table.prefix(lo - a - 1)
+        return self.rows.suffix(a, lo, end)
 
 
 def event_models(mission: Mission) -> tuple[EventModel, ...]:
