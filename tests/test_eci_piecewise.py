@@ -9,7 +9,7 @@ from fractions import Fraction
 from hypothesis import given, settings, strategies as st
 
 from agentd.model.eci import EventModel, UtilityModel
-from agentd.model.rates import RateProfile, SuffixRows
+from agentd.model.rates import LinearRows, RateProfile
 
 EPS = 2.0**-52
 
@@ -142,8 +142,12 @@ def test_pieces_split_at_rate_changes() -> None:
     assert r.delay_mass(8, 11) == 1.0 * (3 + 2) + 2.0 * 1
 
 
-def test_suffix_rows_are_bounded() -> None:
-    rows = SuffixRows(lambda a, t: 1.0)
+def test_linear_rows_sum_the_later_pieces_and_stay_bounded() -> None:
+    r = RateProfile((0, 10, 50), (1e-3, 2e-2, 5e-3))
+    rows = LinearRows(r, math.log(0.8) * 2.0)
+    want = sum(0.8 ** (2.0 * r.delay_mass(3, t)) for t in range(40, 201))  # t = 40..50 in piece 1, the rest in 2
+    assert math.isclose(rows.later_pieces(3, 40, 200), want, rel_tol=1e-13)
     for a in range(5000):
-        assert rows.suffix(a, a, a + 3) == 4.0
+        rows.row(1, a % 10 - 10).prefix(3)
+        rows.row(2, a).prefix(3)
     assert len(rows._rows) <= 4096

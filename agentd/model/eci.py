@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 from agentd.model.mission import Mission, Target
-from agentd.model.rates import RateProfile, SuffixRows, constant_cost_gain
+from agentd.model.rates import LinearRows, RateProfile, constant_cost_gain
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -152,20 +152,21 @@ class _LinearPieces:
 
     def __init__(self, model: EventModel, beta: float) -> None:
         self.profile = model.profile
-        ln_beta, c, profile = math.log(beta), model.c, model.profile
+        c = model.c
         # inside one piece the model is stationary: that rate's table answers in O(1)
         self.tables = tuple(GapTable(model=EventModel(starts=(0,), p=(p,), linear=True, c=c), beta=beta)
                             for p in model.p)
-        self.rows = SuffixRows(lambda a, t: math.exp(ln_beta * c * profile.delay_mass(a, t)))
+        self.rows = LinearRows(model.profile, math.log(beta) * c)
 
     def window_sum(self, a: int, lo: int, end: int) -> float:
         """``sum_{t=lo}^{end} beta ** ECI(a, t)`` for ``a <= lo``."""
         starts = self.profile.starts
         j = self.profile.piece_at(a)
+        table = self.tables[j]
         if j + 1 >= len(starts) or end <= starts[j + 1]:  # every step a..end-1 has piece j's rate
-            table = self.tables[j]
             return table.prefix(end - a) - table.prefix(lo - a - 1)
-        return self.rows.suffix(a, lo, end)
+        own = 0.0 if lo > starts[j + 1] else table.prefix(starts[j + 1] - a) - table.prefix(lo - a - 1)
+        return own + self.rows.later_pieces(a, lo, end)
 
 
 def event_models(mission: Mission) -> tuple[EventModel, ...]:

@@ -34,6 +34,7 @@ from shapely.geometry.polygon import orient
 from shapely.ops import nearest_points
 
 from agentd.errors import UnreachableError
+from agentd.model.legs import exposures as batch_exposures, legs as batch_legs
 from agentd.model.mission import Mission, NoFlyZone, Point, Polygon, Threat
 
 EPSILON = 1e-6  # metres of tolerance around free space (float noise, not a safety margin)
@@ -202,6 +203,16 @@ class Geometry:
             for j in range(i + 1, n):
                 out[i, j] = out[j, i] = self.distance(pts[i], pts[j])
         return out
+
+    def legs(self, pairs: Sequence[tuple[Point, Point]]) -> list[tuple[tuple[Point, ...], float]]:
+        """``(path(a, b), distance(a, b))`` for every pair, in batch (``agentd.model.legs``): same numbers."""
+        if self._fast:
+            return [((_pt(a), _pt(b)), math.hypot(b[0] - a[0], b[1] - a[1])) for a, b in pairs]
+        return batch_legs(self, [(_pt(a), _pt(b)) for a, b in pairs], _CACHE_LIMIT)
+
+    def exposures(self, paths: Sequence[Sequence[Point]]) -> list[float]:
+        """``exposure(path)`` for every path, in batch: same numbers."""
+        return batch_exposures(self, paths)
 
     def _leg(self, a: Point, b: Point) -> tuple[tuple[Point, ...], float]:
         hit = self._legs.get((a, b))

@@ -25,6 +25,10 @@ class GeometryLike(Protocol):
 
     def exposure(self, path: Sequence[Point]) -> float: ...
 
+    def legs(self, pairs: Sequence[tuple[Point, Point]]) -> list[tuple[tuple[Point, ...], float]]: ...
+
+    def exposures(self, paths: Sequence[Sequence[Point]]) -> list[float]: ...
+
 
 class FreeSpace:
     """Geometry of an empty plane: straight legs, no threats (unit tests, the paper scenario)."""
@@ -37,6 +41,14 @@ class FreeSpace:
 
     def exposure(self, path: Sequence[Point]) -> float:
         return 0.0
+
+    def legs(self, pairs: Sequence[tuple[Point, Point]]) -> list[tuple[tuple[Point, ...], float]]:
+        """Every pair's straight leg and its length."""
+        return [((a, b), math.hypot(b[0] - a[0], b[1] - a[1])) for a, b in pairs]
+
+    def exposures(self, paths: Sequence[Sequence[Point]]) -> list[float]:
+        """No threats: nothing is exposed."""
+        return [0.0] * len(paths)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -72,17 +84,24 @@ class Problem:
         self.leg_m = [[0.0] * n for _ in range(n)]
         self.leg_steps = [[0] * n for _ in range(n)]
         self.leg_exposure = [[0.0] * n for _ in range(n)]
-        for a in range(n):
-            for b in range(a + 1, n):
-                d = geometry.distance(self.positions[a], self.positions[b])
-                x = geometry.exposure(geometry.path(self.positions[a], self.positions[b])) if mission.threats else 0.0
-                s = self.steps_for(d)
-                self.leg_m[a][b] = self.leg_m[b][a] = d
-                self.leg_steps[a][b] = self.leg_steps[b][a] = s
-                self.leg_exposure[a][b] = self.leg_exposure[b][a] = x
-        self.home_m: dict[int, list[float]] = {
-            vid: [geometry.distance(p, home) for p in self.positions] for vid, home in self.homes.items()
-        }
+        # every leg in one batch (legs of target pairs, then of targets to homes, as a loop would ask them)
+        index = [(a, b) for a in range(n) for b in range(a + 1, n)]
+        homes = list(self.homes.items())
+        pairs = [(self.positions[a], self.positions[b]) for a, b in index]
+        pairs += [(p, home) for _, home in homes for p in self.positions]
+        legs = geometry.legs(pairs)
+        exposure = geometry.exposures([path for path, _ in legs[:len(index)]]) if mission.threats else None
+        for i, (a, b) in enumerate(index):
+            d = legs[i][1]
+            self.leg_m[a][b] = self.leg_m[b][a] = d
+            self.leg_steps[a][b] = self.leg_steps[b][a] = self.steps_for(d)
+            if exposure is not None:
+                self.leg_exposure[a][b] = self.leg_exposure[b][a] = exposure[i]
+        self.home_m: dict[int, list[float]] = {}
+        at = len(index)
+        for vid, _ in homes:
+            self.home_m[vid] = [d for _, d in legs[at:at + n]]
+            at += n
 
     def steps_for(self, metres: float) -> int:
         """Whole steps to fly ``metres`` at cruise speed (a partial step counts as one)."""
@@ -90,11 +109,8 @@ class Problem:
 
     def legs_from(self, point: Point) -> tuple[list[float], list[int], list[float]]:
         """Lengths, step counts and threat exposure from an arbitrary point to every target."""
-        g = self.geometry
-        metres = [g.distance(point, p) for p in self.positions]
+        legs = self.geometry.legs([(point, p) for p in self.positions])
+        metres = [d for _, d in legs]
         steps = [self.steps_for(d) for d in metres]
-        if self.mission.threats:
-            exposure = [g.exposure(g.path(point, p)) for p in self.positions]
-        else:
-            exposure = [0.0] * self.n
+        exposure = self.geometry.exposures([path for path, _ in legs]) if self.mission.threats else [0.0] * self.n
         return metres, steps, exposure

@@ -15,20 +15,22 @@ The window utility of eq. 11-12 sums ``beta ** ECI`` over the window:
   piece the sum is geometric, ``e^{x0} (e^{m x} - 1) / (e^x - 1)`` evaluated
   with ``expm1``: O(pieces in the window), a product of positive terms (no
   cancellation, more accurate than the direct double sum);
-* **linear cost**: ``beta ** (quadratic in t)`` has no closed sum. Where the
-  whole range lies in one piece it is the stationary table of that piece's
-  rate (``GapTable``, O(1)); across a rate change the suffix sums of the terms,
-  one row per (start ``a``, window end ``W``), are built once and memoised, so
-  the planner's many calls of one epoch share them (amortised O(1)).
+* **linear cost**: ``beta ** (quadratic in t)`` has no closed sum. Inside the
+  piece of the gap's start ``a`` it is the stationary table of that piece's
+  rate (``GapTable``, O(1)). In a later piece ``j`` starting at ``s``,
+  ``ECI(a, t) = ECI(a, s) + c m D + c p_j m (m + 1) / 2`` with ``m = t - s``
+  and ``D`` the P mass from ``a`` to ``s``: one row of prefix sums over ``m``
+  per (piece, start), independent of the window, grown as the window moves
+  and shared by every later epoch (amortised O(1) per call).
 """
 
 from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from typing import Callable, Iterator
+from typing import Iterator
 
-_ROWS_LIMIT = 4096  # memoised suffix-sum rows before the memo is dropped (the window moves every epoch)
+_ROWS_LIMIT = 4096  # memoised rows per target before the memo is dropped (new starts keep coming)
 
 
 class RateProfile:
@@ -54,8 +56,18 @@ class RateProfile:
             u = v
             j += 1
 
+    def same_piece(self, a: int, b: int) -> int | None:
+        """The piece holding every step ``a .. b-1`` when there is one (the common, fast case)."""
+        j = self.piece_at(a)
+        return j if j + 1 >= len(self.starts) or b <= self.starts[j + 1] else None
+
     def mass(self, a: int, b: int) -> float:
         """``sum_{s=a}^{b-1} P(s)``, 0 when ``b <= a``."""
+        if b <= a:
+            return 0.0
+        j = self.same_piece(a, b)
+        if j is not None:
+            return self.p[j] * (b - a)
         return sum(p * (v - u) for u, v, p in self.pieces(a, b))
 
     def delay_mass(self, a: int, t: int) -> float:
@@ -68,6 +80,10 @@ def constant_cost_gain(profile: RateProfile, c: float, ln_beta: float, last: int
     head = -math.expm1(ln_beta * c * profile.mass(last, obs))  # 1 - beta ** ECI(last, obs)
     if head == 0.0:
         return 0.0
+    j = profile.same_piece(obs, end + 1)
+    if j is not None:  # the whole window in one piece: one geometric sum
+        m, x = end + 1 - obs, ln_beta * c * profile.p[j]
+        return head * (float(m) if x == 0.0 else math.expm1(m * x) / math.expm1(x))
     total, base = 0.0, 0.0  # base: P mass from obs to the start of the piece
     for u, v, p in profile.pieces(obs, end + 1):
         m, x = v - u, ln_beta * c * p
@@ -77,27 +93,61 @@ def constant_cost_gain(profile: RateProfile, c: float, ln_beta: float, last: int
     return head * total
 
 
-class SuffixRows:
-    """Memoised ``sum_{t=lo}^{W} term(a, t)`` rows, one per (key, a, W), grown downward on demand."""
+class PieceRow:
+    """Prefix sums over ``m`` of ``exp(k1 m + k2 m (m + 1) / 2)``: one later piece's terms seen from one start."""
 
-    def __init__(self, term: Callable[[int, int], float]) -> None:
-        self.term = term
-        self._rows: dict[tuple[int, int], list[float]] = {}
+    __slots__ = ("head", "k1", "k2", "sums")
 
-    def suffix(self, a: int, lo: int, end: int) -> float:
-        """``sum_{t=lo}^{end} term(a, t)``; 0 for ``lo > end``."""
-        if lo > end:
+    def __init__(self, head: float, k1: float, k2: float) -> None:
+        self.head = head  # beta ** ECI(a, s_j): the utility when the piece begins
+        self.k1 = k1  # ln(beta) c x (P mass from a to s_j): the delay the earlier pieces keep adding
+        self.k2 = k2  # ln(beta) c p_j: the piece's own linear cost
+        self.sums: list[float] = []
+
+    def prefix(self, m: int) -> float:
+        """``sum_{i=0}^{m}`` of the terms; 0 for ``m < 0``."""
+        if m < 0:
             return 0.0
-        row = self._rows.get((a, end))
-        if row is None:
+        sums = self.sums
+        if m >= len(sums):
+            total = sums[-1] if sums else 0.0
+            k1, k2 = self.k1, self.k2
+            for i in range(len(sums), m + 1):  # one at a time, so the sums never depend on who grew them
+                total += math.exp(k1 * i + k2 * (i * (i + 1) // 2))
+                sums.append(total)
+        return sums[m]
+
+
+class LinearRows:
+    """``PieceRow``s of one linear-cost target, memoised by (piece, start step)."""
+
+    def __init__(self, profile: RateProfile, ln_beta_c: float) -> None:
+        self.profile = profile
+        self.ln_beta_c = ln_beta_c  # ln(beta) x c
+        self._rows: dict[tuple[int, int], PieceRow] = {}
+
+    def row(self, j: int, a: int) -> PieceRow:
+        """The row of piece ``j`` (``j > piece_at(a)``) for a gap that opened at step ``a``."""
+        hit = self._rows.get((j, a))
+        if hit is None:
+            s, k = self.profile.starts[j], self.ln_beta_c
+            hit = PieceRow(math.exp(k * self.profile.delay_mass(a, s)), k * self.profile.mass(a, s), k * self.profile.p[j])
             if len(self._rows) >= _ROWS_LIMIT:
                 self._rows.clear()
-            row = self._rows[(a, end)] = []
-        need = end - lo + 1
-        if len(row) < need:
-            total = row[-1] if row else 0.0
-            term = self.term
-            for t in range(end - len(row), lo - 1, -1):  # row[i] = sum_{t=end-i}^{end}
-                total += term(a, t)
-                row.append(total)
-        return row[need - 1]
+            self._rows[(j, a)] = hit
+        return hit
+
+    def later_pieces(self, a: int, lo: int, end: int) -> float:
+        """``sum`` of ``beta ** ECI(a, t)`` over ``t`` in ``[lo, end]`` beyond the end of ``a``'s piece."""
+        starts, n = self.profile.starts, len(self.profile.starts)
+        total = 0.0
+        for j in range(self.profile.piece_at(a) + 1, n):
+            s = starts[j]
+            if s >= end:
+                break
+            hi = end if j + 1 >= n else min(end, starts[j + 1])
+            first = max(lo, s + 1)  # t = s itself belongs to the piece before (m = 0 there)
+            if first <= hi:
+                row = self.row(j, a)
+                total += row.head * (row.prefix(hi - s) - row.prefix(first - s - 1))
+        return total
