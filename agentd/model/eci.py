@@ -128,6 +128,9 @@ class UtilityModel:
             return 0.0
         table = self._tables[k]
         if table is not None:
+            pre, b, c = table._prefix, window_end - last, obs - last - 1
+            if 0 <= c and b < len(pre):  # the planner's hot path: three cached sums, the same arithmetic
+                return pre[window_end - obs] - (pre[b] - pre[c])
             with_obs = table.prefix(window_end - obs)
             without = table.prefix(window_end - last) - table.prefix(obs - last - 1)
             return with_obs - without

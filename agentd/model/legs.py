@@ -19,7 +19,8 @@ Dijkstra with two visibility scans; that took tens of seconds. Here:
   loop, so any later single query answers exactly as it did;
 * exposure intersects all the segments of all the paths with each threat in
   one vectorised call, only for segments whose bounding box meets the
-  threat's (outside it the intersection is empty and adds 0.0), and sums
+  threat's and that touch it (otherwise the intersection is empty and adds
+  0.0), and sums
   each path's lengths with the same numpy reduction as ``exposure``.
 """
 
@@ -52,16 +53,19 @@ def _not_free(p: Point) -> UnreachableError:
 def legs(geo: Geometry, pairs: Sequence[tuple[Point, Point]], cache_limit: int) -> list[Leg]:
     """``geo._leg(a, b)`` for every pair, in order, computed in batch (off the fast path)."""
     memo = geo._legs
-    # pass 1: which pairs the one-at-a-time loop would have to compute (replaying the memo's clears)
-    keys = set(memo)
+    # pass 1: which pairs the one-at-a-time loop would have to compute, replaying the memo's clears
+    # on an overlay (the memo itself holds tens of thousands of legs: do not copy it per call)
+    added: set[tuple[Point, Point]] = set()
+    cleared = False
     misses: dict[tuple[Point, Point], None] = {}
     for a, b in pairs:
-        if (a, b) in keys:
+        if (a, b) in added or (not cleared and (a, b) in memo):
             continue
-        if len(keys) >= cache_limit:
-            keys.clear()
-        keys.add((a, b))
-        keys.add((b, a))
+        if len(added) + (0 if cleared else len(memo)) >= cache_limit:
+            added.clear()
+            cleared = True
+        added.add((a, b))
+        added.add((b, a))
         misses[(a, b)] = None
     computed = _compute(geo, list(misses))
     # pass 2: the same memo updates, in the same order, with the computed legs
@@ -192,8 +196,10 @@ def exposures(geo: Geometry, paths: Sequence[Sequence[Point]]) -> list[float]:
             continue  # every intersection is empty: each path's total gains 0.0
         if segments is None:
             segments = shapely.linestrings(np.stack([starts, ends], axis=1))
+        near[near] = np.asarray(shapely.intersects(shape, segments[near]), dtype=bool)  # prepared: cheap
         lengths = np.zeros(bounds[-1])
-        lengths[near] = shapely.length(shapely.intersection(segments[near], shape))
+        if near.any():
+            lengths[near] = shapely.length(shapely.intersection(segments[near], shape))
         touched = np.zeros(bounds[-1] + 1, dtype=np.int64)
         touched[1:] = np.cumsum(near)
         for i in np.flatnonzero(touched[bounds[1:]] > touched[bounds[:-1]]).tolist():
