@@ -1,0 +1,161 @@
+"""Resident memory of a running agentd, against bare interpreters measured in the same run.
+
+Each agentd flies a real ``sitl`` vehicle over MAVLink/UDP on 127.0.0.1 (10x
+mission clock) with a preloaded mission, and listens on its own Zenoh
+endpoint. Its VmRSS is sampled from /proc every 0.25 s for ``--seconds`` after
+it logs ``agent.started`` (so the Problem is built and planning runs); the
+table shows the last RSS, the peak, and PSS/USS from smaps_rollup (USS = the
+private pages, what the process costs beyond the shared libraries). Baselines, same run, same sampling:
+``python -c pass`` and ``python -c 'import zenoh, numpy, shapely'`` (what the
+daemon cannot do without), plus the import of the daemon's modules alone.
+
+Target (issue 11): <= 60 MB with the example mission. Writes bench/results/memory.json.
+
+    .venv/bin/python bench/bench_memory.py [--seconds 8] [--missions example,fleet16-200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from sitl.testing import SitlProcess
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+TARGET_MB = 60.0
+BASELINES = {
+    "python -c pass": "pass",
+    "import zenoh, numpy, shapely": "import zenoh, numpy, shapely",
+    "import the daemon's modules": "import agentd.daemon.agent, agentd.daemon.cli",
+}
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now (for the daemon's Zenoh listener)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _kb(text: str, field: str) -> int:
+    return int(re.search(rf"^{field}:\s+(\d+)", text, re.M).group(1))  # type: ignore[union-attr]
+
+
+def memory_kb(pid: int) -> dict[str, int]:
+    """VmRSS, VmHWM, PSS and USS (private pages: what this process alone costs) of ``pid`` in kB."""
+    status = Path(f"/proc/{pid}/status").read_text()
+    rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
+    return {"rss": _kb(status, "VmRSS"), "hwm": _kb(status, "VmHWM"), "pss": _kb(rollup, "Pss"),
+            "uss": _kb(rollup, "Private_Clean") + _kb(rollup, "Private_Dirty")}
+
+
+def sample(proc: subprocess.Popen, seconds: float) -> dict[str, float]:
+    """Last RSS, PSS and USS and the peak RSS of ``proc`` over ``seconds``, in MB."""
+    last = {"rss": 0, "hwm": 0, "pss": 0, "uss": 0}
+    peak = 0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and proc.poll() is None:
+        last = memory_kb(proc.pid)
+        peak = max(peak, last["hwm"])
+        time.sleep(0.25)
+    if proc.poll() is not None:
+        raise RuntimeError(f"process {proc.args!r} exited with {proc.returncode} while being measured")
+    return {"rss_mb": last["rss"] / 1024, "peak_mb": peak / 1024, "pss_mb": last["pss"] / 1024,
+            "uss_mb": last["uss"] / 1024}
+
+
+def baseline(code: str, seconds: float) -> dict[str, float]:
+    """RSS of a bare interpreter that ran ``code`` and then waits."""
+    proc = subprocess.Popen([sys.executable, "-c", f"{code}\nimport time\ntime.sleep(3600)"],
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        time.sleep(1.5)  # the imports
+        return sample(proc, seconds)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def daemon(mission: Path, seconds: float, workdir: Path) -> dict[str, float]:
+    """RSS of ``agentd --id 1`` flying a sitl vehicle with ``mission`` preloaded."""
+    log = workdir / f"agentd-{mission.stem}.log"
+    with SitlProcess(1, "--mission", str(mission), "--speedup", "10", log_path=str(workdir / "sitl.log")) as sitl:
+        argv = [sys.executable, "-m", "agentd.cli", "--id", "1", "--mission", str(mission),
+                "--state-dir", str(workdir / f"state-{mission.stem}"), "--speedup", "10",
+                "--mavlink", f"udpin:127.0.0.1:{sitl.onboard_port}", "--listen", f"tcp/127.0.0.1:{free_tcp_port()}"]
+        with open(log, "wb") as err:
+            proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        try:
+            t0 = time.monotonic()
+            while b"agent.started" not in log.read_bytes():
+                if proc.poll() is not None or time.monotonic() - t0 > 120:
+                    raise RuntimeError(f"agentd did not start; its log:\n{log.read_text()[-2000:]}")
+                time.sleep(0.2)
+            started = time.monotonic() - t0
+            out = sample(proc, seconds)
+            out["start_s"] = started
+            return out
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=8.0, help="sampling time per process")
+    p.add_argument("--missions", default="example,fleet16-200", help="deploy/missions/<name>.yaml, comma-separated")
+    p.add_argument("--out", default=str(RESULTS / "memory.json"))
+    args = p.parse_args(argv)
+    missions = [ROOT / "deploy" / "missions" / f"{m}.yaml" for m in args.missions.split(",") if m]
+    missing = [str(m) for m in missions if not m.is_file()]
+    if missing or not 1 <= args.seconds <= 600:
+        p.error(f"no mission file {', '.join(missing)}" if missing else "--seconds must be in 1..600")
+    rows: dict[str, dict[str, float]] = {}
+    for name, code in BASELINES.items():
+        rows[name] = baseline(code, args.seconds)
+        print(f"  {name}: {rows[name]['rss_mb']:.1f} MB", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in missions:
+            rows[f"agentd, {m.stem}"] = daemon(m, args.seconds, Path(tmp))
+            print(f"  agentd, {m.stem}: {rows[f'agentd, {m.stem}']['rss_mb']:.1f} MB", flush=True)
+    base = rows["import zenoh, numpy, shapely"]["rss_mb"]
+    base_uss = rows["import zenoh, numpy, shapely"]["uss_mb"]
+    print(f"\n{'process':36s} {'RSS MB':>8s} {'peak MB':>8s} {'x imports':>10s} {'PSS MB':>8s} {'USS MB':>8s} "
+          f"{'x imports':>10s}")
+    for name, r in rows.items():
+        r["ratio_to_imports"] = r["rss_mb"] / base
+        r["uss_ratio_to_imports"] = r["uss_mb"] / base_uss
+        print(f"{name:36s} {r['rss_mb']:8.1f} {r['peak_mb']:8.1f} {r['ratio_to_imports']:10.2f} {r['pss_mb']:8.1f} "
+              f"{r['uss_mb']:8.1f} {r['uss_ratio_to_imports']:10.2f}")
+    print("RSS counts every shared-library page the process touched (zenoh's own library is about 15 MB of it);\n"
+          "USS counts only the pages no other process shares: the daemon's own cost.")
+    example = rows.get("agentd, example")
+    verdict = "n/a" if example is None else ("PASS" if example["rss_mb"] <= TARGET_MB else "FAIL")
+    print(f"\nagentd with the example mission: target <= {TARGET_MB:.0f} MB: {verdict} "
+          f"(issue 11 measured 91-107 MB before)")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"bench": "memory", "seconds": args.seconds, "rows": rows,
+                               "target": {"rss_mb": TARGET_MB, "verdict": verdict},
+                               "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                                           "load_avg": os.getloadavg()}}, indent=1) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
