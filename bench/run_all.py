@@ -3,7 +3,8 @@
 Each bench is its own process (so one's heap and threads cannot skew the
 next), prints its own human-readable numbers and writes its JSON under
 bench/results/. This runner streams their output and ends with one line per
-bench: exit status, wall time and the JSON it wrote.
+bench (exit status, wall time, the JSON it wrote) and the table of issue 11's
+figures side by side with the numbers the issue measured (bench/summary.py).
 
     .venv/bin/python bench/run_all.py                  # every bench
     .venv/bin/python bench/run_all.py --only planner   # just bench_planner.py (repeatable)
@@ -17,6 +18,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from summary import table as figures_table  # noqa: E402  (bench/ is a folder of scripts, not a package)
 
 BENCH = Path(__file__).resolve().parent
 RESULTS = BENCH / "results"
@@ -62,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, rc, wall, written in summary:
         status = "ok" if rc == 0 else f"FAILED (exit {rc})"
         print(f"{name:20s} {status:18s} {wall:7.1f} s  {', '.join(written) or '(no JSON written)'}")
+    print(f"total {sum(w for _, _, w, _ in summary):.1f} s\n")
+    for line in figures_table({f for *_, written in summary for f in written}):
+        print(line)
     return 0 if all(rc == 0 for _, rc, _, _ in summary) else 1
 
 

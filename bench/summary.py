@@ -1,0 +1,57 @@
+"""The one table ``make bench`` ends with: each issue-11 figure, the number the issue measured, ours, the ratio.
+
+Each row reads one field of one bench's JSON in bench/results/; a bench that
+did not run (or whose JSON lacks the field) shows ``-`` rather than a stale or
+made-up number. The "issue" column is what issue 11 measured before the work.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+# (figure, issue's number, its unit's target, JSON file, how to read ours from it)
+Row = tuple[str, float | None, str, str, Callable[[dict[str, Any]], float]]
+ROWS: list[Row] = [
+    ("epoch across 4 agentd, p99 (ms)", 29.6, "<= 5", "transport.json", lambda d: d["dsa_epoch"]["epoch"]["p99_ms"]),
+    ("150-run paper-5.3, both planners, 2 workers (s)", 67.0, "<= 20", "experiment.json",
+     lambda d: d["timings"]["planners"]["wall_s"]),
+    ("planning call, 20 candidates, p99 (ms)", 3.0, "<= 1", "planner.json",
+     lambda d: d["workloads"]["all-20-candidates"]["best_plan"]["p99_ms"]),
+    ("agentd RSS, example mission (MB)", 107.0, "<= 60", "memory.json", lambda d: d["rows"]["agentd, example"]["rss_mb"]),
+    ("agentd USS, example mission (MB)", None, "-", "memory.json", lambda d: d["rows"]["agentd, example"]["uss_mb"]),
+    ("agentd RSS, 200 targets (MB)", None, "report", "memory.json",
+     lambda d: d["rows"]["agentd, fleet16-200"]["rss_mb"]),
+    ("set-up, 16 x 200 with zones (s wall)", 45.0, "<= 5", "scale.json", lambda d: d["setup"]["wall_s"]),
+    ("set-up, 16 x 200 with zones (s CPU)", None, "-", "scale.json", lambda d: d["setup"]["cpu_s"]),
+    ("1000-step run 16 x 200, decentralized (s)", 116.0, "<= 30", "scale.json",
+     lambda d: d["runs"]["decentralized"]["wall_s"]),
+    ("piecewise / constant p_e, worst ratio", None, "<= 2", "piecewise.json", lambda d: d["target"]["worst_ratio"]),
+]
+
+
+def _read(name: str) -> dict[str, Any] | None:
+    try:
+        return json.loads((RESULTS / name).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def table(fresh: set[str] | None = None) -> list[str]:
+    """The summary lines; ``fresh`` names the JSON files written by this run (others are marked stale)."""
+    lines = [f"{'figure (issue 11)':48s} {'issue':>8s} {'now':>9s} {'now/issue':>10s} {'target':>7s}  source"]
+    for figure, before, target, name, read in ROWS:
+        data = _read(name)
+        try:
+            now = float(read(data)) if data is not None else None
+        except (KeyError, TypeError, ValueError):
+            now = None
+        ratio = f"{now / before:10.2f}" if now is not None and before else f"{'-':>10s}"
+        shown = f"{now:9.2f}" if now is not None else f"{'-':>9s}"
+        issue = f"{before:8.1f}" if before is not None else f"{'-':>8s}"
+        note = name if fresh is None or name in fresh else f"{name} (not from this run)"
+        lines.append(f"{figure:48s} {issue} {shown} {ratio} {target:>7s}  {note if data is not None else '-'}")
+    return lines
