@@ -31,8 +31,11 @@ ROWS: list[Row] = [
      lambda d: d["rows"]["agentd, fleet16-200"]["rss_mb"]),
     ("set-up, 16 x 200 with zones (s wall)", 45.0, "<= 5", "scale.json", lambda d: d["setup"]["wall_s"]),
     ("set-up, 16 x 200 with zones (s CPU)", None, "-", "scale.json", lambda d: d["setup"]["cpu_s"]),
+    ("  the same, one leg at a time, same run (s CPU)", None, "-", "scale.json",
+     lambda d: d["setup_full_one_at_a_time"]["cpu_s"]),
     ("1000-step run 16 x 200, decentralized (s)", 116.0, "<= 30", "scale.json",
      lambda d: d["runs"]["decentralized"]["wall_s"]),
+    ("  the same run (s CPU)", None, "-", "scale.json", lambda d: d["runs"]["decentralized"]["cpu_s"]),
     ("piecewise / constant p_e, worst ratio", None, "<= 2", "piecewise.json", lambda d: d["target"]["worst_ratio"]),
 ]
 
