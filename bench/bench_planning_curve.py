@@ -65,6 +65,7 @@ def plot(rows: dict[int, dict], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     n = sorted(rows)
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -73,6 +74,7 @@ def plot(rows: dict[int, dict], path: Path) -> None:
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xticks(n, [str(k) for k in n])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("targets")
     ax.set_ylabel("one planning call, CPU ms")
     ax.set_title("micro planner (max_expansions 48), DSA in flight")
