@@ -112,6 +112,9 @@ class UtilityModel:
         self._tables = tuple(GapTable(model=m, beta=beta) if m.stationary else None for m in models)
         self._ln_beta = math.log(beta)
         self._pieces = tuple(None if m.stationary or not m.linear else _LinearPieces(m, beta) for m in models)
+        # per piece of a constant-cost model: x = ln(beta) c p and 1 / expm1(x), for the one-piece fast path
+        self._x = tuple(tuple(self._ln_beta * m.c * p for p in m.p) for m in models)
+        self._inv = tuple(tuple(0.0 if x == 0.0 else 1.0 / math.expm1(x) for x in xs) for xs in self._x)
 
     def utility(self, k: int, last: int, t: int) -> float:
         """Eq. 9: ``beta ** ECI_k(last, t)``."""
@@ -138,9 +141,21 @@ class UtilityModel:
             return self.direct_gain(k, last, obs, window_end)
         model = self.models[k]
         if not model.linear:
+            starts = model.starts
+            j = model.profile.piece_at(last)
+            if j + 1 >= len(starts) or window_end < starts[j + 1]:  # last .. window_end in one piece
+                x, m = self._x[k][j], window_end + 1 - obs
+                if x == 0.0:
+                    return 0.0
+                return -math.expm1(x * (obs - last)) * (math.expm1(m * x) * self._inv[k][j])
             return constant_cost_gain(model.profile, model.c, self._ln_beta, last, obs, window_end)
         pieces = self._pieces[k]
         assert pieces is not None
+        j = pieces.profile.same_piece(last, window_end)
+        if j is not None:  # no rate change since the last observation: that piece's table, as stationary
+            pre, b, c = pieces.tables[j]._prefix, window_end - last, obs - last - 1
+            if 0 <= c and b < len(pre):
+                return pre[window_end - obs] - (pre[b] - pre[c])
         return pieces.window_sum(obs, obs, window_end) - pieces.window_sum(last, obs, window_end)
 
     def direct_gain(self, k: int, last: int, obs: int, window_end: int) -> float:
