@@ -212,7 +212,8 @@ def test_mission_file_gives_origin_home_speed_altitude_and_fuel():
     parser = build_parser()
     cfg = config_from_args(parser.parse_args(["--id", "2", "--mission", str(example)]), parser)
     assert (cfg.origin.lat, cfg.origin.lon, cfg.origin.alt) == (40.85, 14.27, 12.0)
-    assert cfg.flight.home == (60.0, 30.0) and cfg.flight.cruise_speed == 15.0 and cfg.flight.altitude == 60.0
+    assert cfg.flight.home == (60.0, 30.0) and cfg.flight.cruise_speed == 15.0
+    assert cfg.flight.altitude == 65.0  # vehicle 2 is second in the vehicles list: altitude_m 60 + one 5 m layer
     assert (cfg.flight.fuel_capacity, cfg.flight.burn_per_m) == (100.0, 0.002)
     cfg = config_from_args(parser.parse_args(["--id", "2", "--mission", str(example), "--cruise-speed", "9",
                                               "--home", "41,15,3"]), parser)

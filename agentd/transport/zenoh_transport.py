@@ -50,7 +50,9 @@ from agentd.transport.keys import check_keyexpr, is_concrete
 log = logging.getLogger("agentd.transport")
 
 DEFAULT_LEASE_MS = 1000  # a silent peer's tokens vanish within about a lease
-RETRY_MS = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}  # re-dial after a heal
+# Re-dial soon: only one side of each pair dials, so a peer that came up after its dialer, or a heal, waits
+# for this retry before the two see each other (and until then each may commit as if the other did not exist).
+RETRY_MS = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 MAX_PUBLISHERS = 64
 
 
