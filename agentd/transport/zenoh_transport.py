@@ -26,7 +26,7 @@ transport; at a cut the lease expires on one of them and the transport lives on
 through the other until that one dies too, which took ~10 s. A peer across a
 cut then stayed "alive" that long although the lease is 1 s. With one link per
 pair it is dropped after one lease (measured in namespaces: 0.8-1.1 s), and a
-short connect retry period lets the dialing side re-link within about a second
+short connect retry period (100-250 ms) lets the dialing side re-link within a fraction of a second
 of a heal.
 """
 
@@ -52,7 +52,7 @@ log = logging.getLogger("agentd.transport")
 DEFAULT_LEASE_MS = 1000  # a silent peer's tokens vanish within about a lease
 # Re-dial soon: only one side of each pair dials, so a peer that came up after its dialer, or a heal, waits
 # for this retry before the two see each other (and until then each may commit as if the other did not exist).
-RETRY_MS = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+RETRY_MS = {"period_init_ms": 100, "period_max_ms": 250, "period_increase_factor": 1.5}
 MAX_PUBLISHERS = 64
 
 
@@ -62,7 +62,7 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
     """A Zenoh config: the file (if any), then our defaults for what it leaves unset, then the arguments.
 
     Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false``, ``scouting/gossip/enabled: false``
-    (one link per pair of peers: see the module docstring), a connect retry of at most 1 s and, without a
+    (one link per pair of peers: see the module docstring), a connect retry of at most 250 ms and, without a
     file, listening on ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
     file's endpoints when given. ``acl_file`` holds an ``access_control`` block (see
     :mod:`agentd.transport.acl`) that replaces the file's.
