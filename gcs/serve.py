@@ -180,7 +180,7 @@ class Server:
         try:
             action = await self._checked(request)
             now = time.time()
-            cmd = messages.command(action.kind, action.target, action.args, now)
+            cmd = messages.command(action.kind, action.target, action.args, now, self.config.fleet)
             payload = sign_message(cmd, self.opts.key)
         except ActionRefused as e:
             return self._refused(e)
@@ -220,7 +220,7 @@ async def run_server(config: GcsConfig, opts: ServeOptions, view: FleetView, lin
                      out: TextIO | None = None, stop: asyncio.Event | None = None) -> int:
     """Serve until SIGINT/SIGTERM (or ``stop`` is set); the link is closed on the way out."""
     out = sys.stdout if out is None else out
-    verifier = Verifier([opts.key.public]) if opts.key is not None else None
+    verifier = Verifier([opts.key.public], fleet=config.fleet) if opts.key is not None else None
     feed = Feed(link, view, verifier, fetch_mission=fetch_mission)
     server = Server(config, opts, view, link)
     runner = web.AppRunner(server.app, access_log=None, handle_signals=False, shutdown_timeout=2.0)

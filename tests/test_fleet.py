@@ -210,7 +210,7 @@ def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None
                                           for v, s in st.items())
 
     # a loaded machine may still be working through the garbage when the first status answers: poll
-    after = wait_until(lambda: (st := everyone()) if counted(st) else None, 20) or everyone()
+    after = wait_until(lambda: st if counted(st := everyone()) else None, 20) or everyone()
     assert set(after) == every, "a daemon stopped answering after the garbage"
     for vid, st in after.items():
         c, b = st["counters"], before[vid]

@@ -158,7 +158,7 @@ class Served:
     def __init__(self, tmp: Path, *, token: str | None, key: bool = True, mission: bool = True) -> None:
         self.priv, self.pub = generate_keypair(tmp / "keys")
         self.hub = MemoryHub()
-        self.vehicles = [FakeVehicle(self.hub.transport(v), K, v, Verifier(load_verify_keys(self.pub))).start()
+        self.vehicles = [FakeVehicle(self.hub.transport(v), K, v, Verifier(load_verify_keys(self.pub), fleet="demo")).start()
                          for v in (1, 2)]
         self.opts = ServeOptions(host="127.0.0.1", port=0, token=token, rate_hz=10.0,
                                  key=load_signing_key(self.priv) if key else None)
@@ -276,8 +276,8 @@ async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path
 async def test_without_a_mission_file_the_signed_mission_is_fetched_from_the_fleet(tmp_path: Path) -> None:
     s = Served(tmp_path, token=None, mission=False)
     forger = load_signing_key(generate_keypair(tmp_path / "forger")[0])
-    offers = {"real": sign_message(messages.mission_offer(MISSION, 5, 0.0), load_signing_key(s.priv)),
-              "forged": sign_message(messages.mission_offer(replace(MISSION, name="forged"), 9, 0.0), forger)}
+    offers = {"real": sign_message(messages.mission_offer(MISSION, 5, 0.0, "demo"), load_signing_key(s.priv)),
+              "forged": sign_message(messages.mission_offer(replace(MISSION, name="forged"), 9, 0.0, "demo"), forger)}
     for i, envelope in enumerate(offers.values()):  # two vehicles serve it, as agentd does after an upload
         s.hub.transport(f"serving-{i}").queryable(K.mission(), lambda k, p, e=envelope: e)
     async with s:
@@ -293,10 +293,10 @@ async def test_without_a_mission_file_the_signed_mission_is_fetched_from_the_fle
 async def test_zones_in_force_come_from_the_vehicles_signed_constraint_sets_and_can_be_removed(tmp_path: Path) -> None:
     async with Served(tmp_path, token=None) as s, aiohttp.ClientSession() as http:
         key, forger = load_signing_key(s.priv), load_signing_key(generate_keypair(tmp_path / "forger")[0])
-        crane = messages.command("nfz_add", "all", messages.nfz_args("crane", "300,430 380,430 380,470"), 10.0)
-        lifted = messages.command("nfz_add", "all", messages.nfz_args("gone", "300,430 380,430 380,470"), 10.0)
-        lift = messages.command("nfz_remove", "all", {"id": "gone"}, 11.0)
-        fake = messages.command("nfz_add", "all", messages.nfz_args("fake", "0,0 50,0 50,50"), 12.0)
+        crane = messages.command("nfz_add", "all", messages.nfz_args("crane", "300,430 380,430 380,470"), 10.0, "demo")
+        lifted = messages.command("nfz_add", "all", messages.nfz_args("gone", "300,430 380,430 380,470"), 10.0, "demo")
+        lift = messages.command("nfz_remove", "all", {"id": "gone"}, 11.0, "demo")
+        fake = messages.command("nfz_add", "all", messages.nfz_args("fake", "0,0 50,0 50,50"), 12.0, "demo")
         held = (sign_message(crane, key), sign_message(lifted, key), sign_message(lift, key), sign_message(fake, forger))
         reply = wire.encode(wire.ConstraintSet(vehicle=1, revision=MISSION.revision, commands=held))
         s.hub.transport("holder").queryable(K.constraints(1), lambda k, p: reply)
