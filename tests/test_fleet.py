@@ -27,6 +27,7 @@ from shapely.geometry import LineString, Polygon
 from agentd.geo import enu_to_geo, geo_to_enu
 from agentd.security import generate_keypair
 from agentd.model.template import load_mission
+from sitl.fieldrun import commitment_intervals
 from sitl.fleet import Fleet, query_status
 from sitl.testing import MavClient, wait_until
 
@@ -34,7 +35,6 @@ pytestmark = pytest.mark.fleet
 
 MISSION = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
 SPEEDUP = 8.0
-COMMIT = re.compile(r"commitment\.(start|end) target=(\S+) t=([0-9.]+)")
 
 
 def status(fleet: Fleet, timeout: float = 1.0) -> dict[int, dict]:
@@ -48,21 +48,6 @@ def observed_targets(fleet: Fleet) -> set[str]:
         if path.exists():
             seen |= set(re.findall(r'"target":\s*"([^"]+)"', path.read_text()))
     return seen
-
-
-def commitment_intervals(fleet: Fleet, now: float) -> dict[str, list[tuple[float, float, int]]]:
-    """Per target, the (start, end, vehicle) intervals of every daemon's commitments, from the logs."""
-    out: dict[str, list[tuple[float, float, int]]] = {}
-    for vid in fleet.vehicles:
-        open_: dict[str, float] = {}
-        for kind, target, t in COMMIT.findall(fleet.log(f"agentd-{vid}")):
-            if kind == "start":
-                open_[target] = float(t)
-            elif target in open_:
-                out.setdefault(target, []).append((open_.pop(target), float(t), vid))
-        for target, start in open_.items():
-            out.setdefault(target, []).append((start, now, vid))
-    return out
 
 
 @pytest.fixture(scope="module")
