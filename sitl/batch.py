@@ -139,35 +139,11 @@ class DsaStrategy:
         self.stats.epochs += 1
         epoch = self._epoch
         self._epoch += 1
-        memo: dict[tuple[int, frozenset[int]], Itinerary] = {}
         actions: dict[int, Send | Plan | Done] = {
             vid: self.negotiators[vid].begin(epoch=epoch, now=now, situation=situations[vid],
                                              previous=previous.get(vid), last_obs=last_obs)
             for vid in self.vehicles}
-        outcome: dict[int, Itinerary] = {}
-        alive = frozenset(self.vehicles)
-        exchanges = 0
-        while len(outcome) < len(self.vehicles):
-            exchanges += 1
-            sent = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
-            for vid in self.vehicles:
-                if vid in outcome:
-                    continue
-                action = self.negotiators[vid].on_proposals(self._deliver(sent, vid), alive=alive)
-                while isinstance(action, Plan):
-                    key = (vid, action.request.candidates)
-                    planned = memo.get(key)
-                    if planned is None:
-                        planned = best_plan(self.problem, action.request)
-                        memo[key] = planned
-                        self.stats.planner_calls += 1
-                    action = self.negotiators[vid].on_plan(planned)
-                if isinstance(action, Done):
-                    outcome[vid] = action.outcome.itinerary
-                    self.stats.replans += action.outcome.replans
-                    self.stats.collisions += action.outcome.collisions
-                    self.stats.incomplete += int(not action.outcome.complete)
-                actions[vid] = action
+        outcome, exchanges = _exchange(self, actions, frozenset(self.vehicles))
         self.exchanges.append(exchanges)
         return outcome
 
@@ -175,8 +151,7 @@ class DsaStrategy:
 class NegotiatorStrategy:
     """Every vehicle runs the mission's negotiator (``agentd.negotiation.make_negotiator``), exchanged over a ``LinkModel``.
 
-    The same driving loop as ``DsaStrategy`` for any negotiator of the seam:
-    send, deliver, feed back, plan on request, until every vehicle is done.
+    The same driving loop as ``DsaStrategy`` (``_exchange``) for any negotiator of the seam.
     """
 
     def __init__(self, problem: Problem, seed: int, *, kind: str, link: LinkModel | None = None,
@@ -225,23 +200,42 @@ class NegotiatorStrategy:
                                              previous=previous.get(vid), last_obs=last_obs, alive=alive,
                                              peers=situations)
             for vid in sorted(situations)}
-        outcome: dict[int, Itinerary] = {}
-        while len(outcome) < len(actions):
-            sent = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
-            for vid in sorted(actions):
-                if vid in outcome:
-                    continue
-                action = self.negotiators[vid].on_proposals(self._deliver(sent, vid), alive=alive)
-                while isinstance(action, Plan):
-                    self.stats.planner_calls += 1
-                    action = self.negotiators[vid].on_plan(best_plan(self.problem, action.request))
-                if isinstance(action, Done):
-                    outcome[vid] = action.outcome.itinerary
-                    self.stats.replans += action.outcome.replans
-                    self.stats.collisions += action.outcome.collisions
-                    self.stats.incomplete += int(not action.outcome.complete)
-                actions[vid] = action
-        return outcome
+        return _exchange(self, actions, alive)[0]
+
+
+def _exchange(strategy: "DsaStrategy | NegotiatorStrategy", actions: dict[int, Send | Plan | Done],
+              alive: frozenset[int]) -> tuple[dict[int, Itinerary], int]:
+    """Drive every negotiator to Done: send, deliver over the link, feed back, plan on request (memoised).
+
+    Returns each vehicle's outcome and the number of proposal exchanges it took.
+    The planner is pure, so a request repeated within the epoch is answered from the memo.
+    """
+    memo: dict[tuple[int, frozenset[int]], Itinerary] = {}
+    outcome: dict[int, Itinerary] = {}
+    exchanges = 0
+    stats = strategy.stats
+    while len(outcome) < len(actions):
+        exchanges += 1
+        sent = {vid: a.proposal for vid, a in actions.items() if isinstance(a, Send)}
+        for vid in sorted(actions):
+            if vid in outcome:
+                continue
+            action = strategy.negotiators[vid].on_proposals(strategy._deliver(sent, vid), alive=alive)
+            while isinstance(action, Plan):
+                key = (vid, action.request.candidates)
+                planned = memo.get(key)
+                if planned is None:
+                    planned = best_plan(strategy.problem, action.request)
+                    memo[key] = planned
+                    stats.planner_calls += 1
+                action = strategy.negotiators[vid].on_plan(planned)
+            if isinstance(action, Done):
+                outcome[vid] = action.outcome.itinerary
+                stats.replans += action.outcome.replans
+                stats.collisions += action.outcome.collisions
+                stats.incomplete += int(not action.outcome.complete)
+            actions[vid] = action
+    return outcome, exchanges
 
 
 class CentralStrategy:
