@@ -186,16 +186,22 @@ def test_malformed_messages_are_dropped_counted_and_logged(fleet: Fleet) -> None
         return wait_until(lambda: (st := status(fleet)).keys() == every and st, 10) or status(fleet)
 
     before = {v: s["counters"] for v, s in everyone().items()}
-    asyncio.run(_publish_garbage(fleet))
-    assert all(fleet.agents[v].poll() is None for v in every), "a daemon died of garbage"
 
     def counted(st: dict[int, dict]) -> bool:
         return st.keys() == every and all(s["counters"]["dropped_messages"] >= before[v]["dropped_messages"] + 8
                                           and s["counters"]["rejected_gcs"] > before[v]["rejected_gcs"]
                                           for v, s in st.items())
 
-    # a loaded machine may still be working through the garbage when the first status answers: poll
-    after = wait_until(lambda: st if counted(st := everyone()) else None, 20) or everyone()
+    # A fresh session drops what it puts before it has met a daemon's subscribers (Zenoh filters at the
+    # writer), so one round can miss a daemon on a loaded machine: send the garbage again, at most 4 rounds.
+    after: dict[int, dict] = {}
+    for _ in range(4):
+        asyncio.run(_publish_garbage(fleet))
+        assert all(fleet.agents[v].poll() is None for v in every), "a daemon died of garbage"
+        # a loaded machine may still be working through the garbage when the first status answers: poll
+        after = wait_until(lambda: st if counted(st := everyone()) else None, 10) or everyone()
+        if counted(after):
+            break
     assert set(after) == every, "a daemon stopped answering after the garbage"
     for vid, st in after.items():
         c, b = st["counters"], before[vid]

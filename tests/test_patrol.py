@@ -12,6 +12,8 @@ from agentd.errors import PlanningError
 from agentd.model.mission import NegotiationKind, PiecewiseRate, Target, Vehicle
 from agentd.model.problem import FreeSpace, Problem
 from agentd.negotiation import DsaNegotiator, PatrolNegotiator, make_negotiator
+from agentd.negotiation.base import Proposal
+from agentd.planning.itinerary import Itinerary, VehicleSituation
 from agentd.planning.patrol import Start, plan_patrol, predicted_cost, structure, eci_rate
 from sitl.batch import LinkModel, NegotiatorStrategy, simulate
 from sitl.scenarios import paper_mission
@@ -149,3 +151,111 @@ def test_two_vehicles_taking_one_target_in_one_epoch_leave_it_to_exactly_one() -
     outcomes = {vid: n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome
                 for vid, n in negs.items()}
     assert sorted(o.itinerary.committed for o in outcomes.values()) == [False, True]
+
+
+def _shared_route_pair(pb: Problem, route: tuple[int, ...] = (0, 1, 2)) -> tuple[dict[int, PatrolNegotiator], int]:
+    """Vehicles 1 and 2, each with the same one-vehicle plan over ``route`` (plans that disagree); its cycle."""
+    from agentd.planning.patrol import Group, PatrolPlan, _phases
+
+    phase, cycle = _phases(pb, route)
+    negs = {}
+    for vid in (1, 2):
+        neg = PatrolNegotiator(pb, vid, builder=None)
+        neg.install(PatrolPlan(groups=(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(vid,), origin=0),),
+                               predicted=0.0), ("disagreeing", vid))
+        negs[vid] = neg
+    return negs, cycle
+
+
+class _Flyer:
+    """A vehicle's situation over steps: flies its commitment, then sits on the target it observed."""
+
+    def __init__(self, vid: int, position: tuple[float, float]) -> None:
+        self.vid, self.position, self.committed, self.at = vid, position, None, None
+
+    def situation(self, pb: Problem, now: int) -> VehicleSituation:
+        if self.committed is not None and now >= self.committed.done:
+            self.at, self.position, self.committed = self.committed.target, pb.positions[self.committed.target], None
+        return VehicleSituation(vehicle=self.vid, position=self.position, fuel=100.0, committed=self.committed,
+                                at_target=None if self.committed else self.at)
+
+    def decided(self, outcome) -> None:
+        if outcome.itinerary.committed and self.committed is None:
+            self.committed = outcome.itinerary.visits[0]
+
+
+def _until_both_take(pb: Problem, negs: dict[int, PatrolNegotiator], cycle: int) -> tuple[int, dict]:
+    home = pb.homes[1]
+    for now in range(cycle):
+        sends = {vid: n.begin(epoch=now, now=now, situation=VehicleSituation(vehicle=vid, position=home, fuel=100.0),
+                              previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2})) for vid, n in negs.items()}
+        if all(s.proposal.taking for s in sends.values()):
+            return now, sends
+        for vid, n in negs.items():
+            n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2}))
+    raise AssertionError("the two vehicles were never due together")
+
+
+def test_a_claim_that_won_blocks_its_target_though_the_claimant_falls_silent() -> None:
+    """Vehicle 1 wins a target and freezes before its next proposal: 2 must never fly there while 1 is silent."""
+    pb = paper_problem(4)
+    negs, cycle = _shared_route_pair(pb)
+    now, sends = _until_both_take(pb, negs, cycle)
+    target = sends[1].proposal.itinerary.visits[0].target
+    first = {vid: n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome for vid, n in negs.items()}
+    assert first[1].itinerary.committed and not first[2].itinerary.committed  # equal times: the lower id
+    flyer, taken = _Flyer(2, pb.homes[2]), []
+    for step in range(now + 1, now + 3 * cycle):  # vehicle 1 is frozen: no proposal, out of sight after its lease
+        n = negs[2]
+        n.begin(epoch=step, now=step, situation=flyer.situation(pb, step), previous=None, last_obs=[0] * pb.n,
+                alive=frozenset({2}))
+        out = n.on_proposals([], alive=frozenset({2})).outcome
+        flyer.decided(out)
+        if out.itinerary.committed and out.itinerary.visits:
+            taken.append(out.itinerary.visits[0].target)
+    assert taken and target not in taken, (target, taken)  # it works on, never at the frozen vehicle's target
+
+
+def test_a_peer_back_in_sight_is_heard_before_a_new_commitment() -> None:
+    """A peer reappears (a healed cut): a due vehicle holds until that peer's proposal arrives, at most 3 epochs."""
+    from agentd.negotiation.patrol import REJOIN_WAIT_EPOCHS
+
+    pb = paper_problem(4)
+    negs, cycle = _shared_route_pair(pb)
+    neg = negs[2]
+    home = pb.homes[2]
+    due = None
+    for now in range(cycle):  # alone: find the epoch its first visit is due
+        sit = VehicleSituation(vehicle=2, position=home, fuel=100.0)
+        if neg.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=[0] * pb.n,
+                     alive=frozenset({2})).proposal.taking:
+            due = now
+            break
+        neg.on_proposals([], alive=frozenset({2}))
+    assert due is not None
+    # vehicle 1 comes into sight at the due epoch, its proposals not through yet: hold
+    for k in range(REJOIN_WAIT_EPOCHS):
+        neg.begin(epoch=due + k, now=due + k, situation=VehicleSituation(vehicle=2, position=home, fuel=100.0),
+                  previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
+        out = neg.on_proposals([], alive=frozenset({1, 2})).outcome
+        assert out.waiting and not out.itinerary.committed, k
+    assert neg.rejoin_waits == REJOIN_WAIT_EPOCHS
+    # bounded: past the wait the vehicle goes on with what it knows (its next slot, the one it waited past is gone)
+    for now in range(due + REJOIN_WAIT_EPOCHS, due + REJOIN_WAIT_EPOCHS + cycle):
+        neg.begin(epoch=now, now=now, situation=VehicleSituation(vehicle=2, position=home, fuel=100.0),
+                  previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
+        if neg.on_proposals([], alive=frozenset({1, 2})).outcome.itinerary.committed:
+            break
+    else:
+        raise AssertionError("the vehicle never went on after the bounded wait")
+    assert neg.rejoin_waits == REJOIN_WAIT_EPOCHS
+    # and once its proposal arrived, nothing waits for it
+    other = PatrolNegotiator(pb, 2, builder=None)
+    other.install(neg.plan, ("same",))
+    for now in range(due + 1):
+        sit = VehicleSituation(vehicle=2, position=home, fuel=100.0)
+        other.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=[0] * pb.n,
+                    alive=frozenset({2}) if now < due else frozenset({1, 2}))
+        heard = [Proposal(vehicle=1, epoch=now, round=1, itinerary=Itinerary(vehicle=1))] if now == due else []
+        out = other.on_proposals(heard, alive=frozenset({2}) if now < due else frozenset({1, 2})).outcome
+    assert out.itinerary.committed and other.rejoin_waits == 0

@@ -509,6 +509,7 @@ class Agent(Inbound, Catchup):
         out.update({f"flight_{k}": v for k, v in self.flight.counters.items()})
         out.update(self.scheduler.counters)
         out["stale_plans"] = getattr(self.negotiator, "stale_plans", 0)
+        out["rejoin_waits"] = getattr(self.negotiator, "rejoin_waits", 0)
         out.update({f"verifier_{k}": v for k, v in getattr(self.verifier, "counters", {}).items()})
         return out
 

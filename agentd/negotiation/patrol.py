@@ -43,6 +43,7 @@ from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
 
 
 STALE_FACTOR = 2.5  # a target unobserved this many times its planned gap means the plans disagree
+REJOIN_WAIT_EPOCHS = 3  # a peer back in sight: take nothing new until its proposal arrived, at most this long
 
 
 class State(enum.Enum):
@@ -102,7 +103,10 @@ class PatrolNegotiator:
         self._taking: dict[int, int] = {}  # epoch of each peer's latest proposal taking a new commitment
         self._gaps: dict[int, float] = {}  # the plan's longest planned gap per target
         self._installed_at = 0
+        self._members: frozenset[int] = frozenset()  # the peers in sight at the last epoch
+        self._rejoined: dict[int, int] = {}  # epoch each peer in sight came (back) into sight
         self.stale_plans = 0  # plans dropped because a target waited far past its planned gap
+        self.rejoin_waits = 0  # epochs a due visit waited for a peer back in sight to be heard
 
     @property
     def epoch(self) -> int:
@@ -165,6 +169,58 @@ class PatrolNegotiator:
         self._stamps.pop(vehicle, None)
         self._taking.pop(vehicle, None)
 
+    def _settle_claims(self, situation: VehicleSituation) -> None:
+        """A peer's claim from a past epoch that nothing beat is its held commitment now.
+
+        Its next proposal would say so itself; when that one never comes (the
+        peer froze, its link dropped right after it claimed) the target must
+        still be blocked as a held one is: the peer's autopilot is flying to it.
+        Every vehicle applies the same rule to the same proposals, so they agree
+        on who holds what without the peer. A claim that lost is dropped.
+        """
+        settled: dict[int, bool] = {}
+        for vid, epoch in self._taking.items():
+            it = self.known.get(vid)
+            if epoch < 0 or epoch >= self._epoch or it is None or not it.visits:
+                continue
+            claim = it.visits[0]
+            mine = situation.committed
+            lost = mine is not None and mine.target == claim.target
+            for other, oit in self.known.items():
+                if lost:
+                    break
+                if other == vid or not oit.visits or oit.visits[0].target != claim.target:
+                    continue
+                ov = oit.visits[0]
+                lost = oit.committed or (self._taking.get(other) == epoch and (ov.done, other) < (claim.done, vid))
+            settled[vid] = not lost
+        for vid, won in settled.items():
+            it = self.known[vid]
+            self.known[vid] = Itinerary(vehicle=vid, visits=it.visits[:1] if won else (), committed=won)
+            self._taking[vid] = -1
+
+    def _note_members(self, members: frozenset[int]) -> None:
+        for vid in members - self._members - {self.vehicle}:
+            self._rejoined[vid] = self._epoch
+        for vid in self._members - members:
+            self._rejoined.pop(vid, None)
+        self._members = members
+
+    def _unheard_rejoiner(self) -> int | None:
+        """A peer back in sight (a healed cut, a start-up) whose claims I have not heard since: wait for it.
+
+        Its liveliness and states can reach me before its first proposal does;
+        until then what I know of its claims is from before the cut, and taking
+        a target now could take one it holds. Bounded: after
+        ``REJOIN_WAIT_EPOCHS`` its last known proposal is taken as it stands.
+        """
+        for vid, since in sorted(self._rejoined.items()):
+            if self._epoch - since >= REJOIN_WAIT_EPOCHS:
+                continue
+            if self._stamps.get(vid, (-1, -1))[0] < since:
+                return vid
+        return None
+
     def install(self, plan: PatrolPlan, key: tuple[object, ...]) -> None:
         """Adopt a plan built for ``key``; my slot is joined anew."""
         self.plan, self.plan_key, self.wanted = plan, key, None
@@ -207,6 +263,8 @@ class PatrolNegotiator:
         self.state = State.AWAIT_PROPOSALS
         self._epoch, self._now, self._situation = epoch, now, situation
         members = alive if alive is not None else frozenset(self.problem.homes)
+        self._settle_claims(situation)
+        self._note_members(frozenset(members))
         self._check_plan(now, last_obs)
         self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
@@ -293,6 +351,8 @@ class PatrolNegotiator:
             raise PlanningError(f"negotiator of vehicle {self.vehicle}: event 'proposals' is illegal in state {self.state.value!r}")
         self.state = State.IDLE
         heard = self._heard(received)
+        assert self._situation is not None
+        self._settle_claims(self._situation)  # late proposals of past epochs included
         expected = (alive if alive is not None else frozenset(self.known)) - {self.vehicle}
         complete = expected <= heard
         sit = self._situation
@@ -304,7 +364,11 @@ class PatrolNegotiator:
         j, k, done = self._next
         pb = self.problem
         travel = self._travel(sit, k)
-        if self._now < done - pb.t_obs - travel:  # early for my slot: hold here
+        early = self._now < done - pb.t_obs - travel  # early for my slot: hold here
+        if not early and self._unheard_rejoiner() is not None:  # due, but a peer's claims are unknown: hold
+            self.rejoin_waits += 1
+            early = True
+        if early:
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
             return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0, waiting=True))
         arrive = self._now + travel
