@@ -197,10 +197,13 @@ class Proposal:
     utility: float
     sent_at: float
     taking: bool = False  # patrol: the first visit is being taken as a new commitment this epoch
+    plan: int | None = None  # patrol: digest of the inputs of the plan the sender flies (32 bits)
 
     def __post_init__(self) -> None:
         if not isinstance(self.taking, bool):
             raise ValueError(f"taking must be a boolean, got {type(self.taking).__name__}")
+        if self.plan is not None and _int("plan", self.plan) >= 1 << 32:
+            raise ValueError(f"plan must be a 32-bit digest, got {self.plan}")
         _int("vehicle", self.vehicle)
         _int("epoch", self.epoch)
         _int("round", self.round)

@@ -397,6 +397,8 @@ def _adopt(problem: Problem, v: _Vehicle, it: Itinerary) -> None:
     old_head = v.itinerary.committed_target
     v.itinerary = it
     new_head = it.committed_target
+    if new_head is None and old_head is not None and v.observing_until is None:  # released on the way: stop there
+        v.path = []
     if new_head is not None and new_head != old_head:
         v.path = list(problem.geometry.path(v.position, problem.positions[new_head])[1:])
         v.observing_until = None

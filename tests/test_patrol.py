@@ -13,7 +13,7 @@ from agentd.model.mission import NegotiationKind, PiecewiseRate, Target, Vehicle
 from agentd.model.problem import FreeSpace, Problem
 from agentd.negotiation import DsaNegotiator, PatrolNegotiator, make_negotiator
 from agentd.negotiation.base import Proposal
-from agentd.planning.itinerary import Itinerary, VehicleSituation
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.patrol import Start, plan_patrol, predicted_cost, structure, eci_rate
 from sitl.batch import LinkModel, NegotiatorStrategy, simulate
 from sitl.scenarios import paper_mission
@@ -259,3 +259,71 @@ def test_a_peer_back_in_sight_is_heard_before_a_new_commitment() -> None:
         heard = [Proposal(vehicle=1, epoch=now, round=1, itinerary=Itinerary(vehicle=1))] if now == due else []
         out = other.on_proposals(heard, alive=frozenset({2}) if now < due else frozenset({1, 2})).outcome
     assert out.itinerary.committed and other.rejoin_waits == 0
+
+
+def _exchange_epoch(pb: Problem, negs: dict[int, PatrolNegotiator], epoch: int, obs: dict[int, list[int]],
+                    together: bool = True) -> dict:
+    """One epoch of vehicles sitting at home; ``together``: they see and hear each other, else each is alone."""
+    def alive(vid: int) -> frozenset[int]:
+        return frozenset(negs) if together else frozenset({vid})
+
+    sends = {vid: n.begin(epoch=epoch, now=epoch, situation=VehicleSituation(vehicle=vid, position=pb.homes[vid],
+                                                                             fuel=100.0),
+                          previous=None, last_obs=obs[vid], alive=alive(vid)) for vid, n in negs.items()}
+    for vid, n in negs.items():
+        n.on_proposals([s.proposal for v, s in sends.items() if v != vid and together], alive=alive(vid))
+    return sends
+
+
+def test_an_observation_still_in_flight_does_not_split_the_plans() -> None:
+    """Vehicle 1 has just observed a target, 2 has not heard yet: with the lag they plan alike, without it not."""
+    pb = paper_problem(4)
+    for lag, agree in ((2, True), (0, False)):
+        negs = {vid: PatrolNegotiator(pb, vid, align=2, lag=lag) for vid in (1, 2)}
+        _exchange_epoch(pb, negs, 8, {1: [0] * pb.n, 2: [0] * pb.n}, together=False)
+        seen = [0] * pb.n
+        seen[3] = 9  # observed at step 9: vehicle 1 knows at once, vehicle 2 a link delay later
+        sends = _exchange_epoch(pb, negs, 10, {1: seen, 2: [0] * pb.n})  # they meet: a plan for both
+        digests = {vid: s.proposal.plan for vid, s in sends.items()}
+        assert None not in digests.values()
+        assert (digests[1] == digests[2]) is agree, (lag, digests)
+
+
+def test_peers_announcing_other_plans_plan_again_together() -> None:
+    """Plans that disagree (knowledge differed at the re-plan) are announced; after 3 epochs both rebuild, then agree."""
+    from agentd.negotiation.patrol import DISAGREE_EPOCHS
+
+    pb = paper_problem(4)
+    negs = {vid: PatrolNegotiator(pb, vid, align=2) for vid in (1, 2)}
+    seen = [0] * pb.n
+    seen[3] = 1
+    first = _exchange_epoch(pb, negs, 2, {1: seen, 2: [0] * pb.n})  # 2 had not heard of the observation yet
+    assert first[1].proposal.plan != first[2].proposal.plan
+    epoch, digests = 3, []
+    while epoch < 3 + 2 * DISAGREE_EPOCHS:  # from now on both know it alike
+        sends = _exchange_epoch(pb, negs, epoch, {1: seen, 2: seen})
+        digests.append((epoch, sends[1].proposal.plan == sends[2].proposal.plan))
+        epoch += 1
+    assert digests[-1][1], digests  # they agree again
+    assert all(n.disagreement_replans == 1 for n in negs.values())
+    assert all(n.disagreements >= DISAGREE_EPOCHS for n in negs.values())
+
+
+def test_two_vehicles_holding_one_target_after_a_cut_leave_it_to_exactly_one() -> None:
+    """Each half of a partition sent a vehicle to one target; once they hear each other, the later one lets go."""
+    pb = paper_problem(4)
+    negs = {vid: PatrolNegotiator(pb, vid) for vid in (1, 2)}
+    held = {1: Visit(target=3, arrive=40, done=41), 2: Visit(target=3, arrive=37, done=38)}  # 2 completes first
+    sends = {vid: n.begin(epoch=30, now=30, situation=VehicleSituation(vehicle=vid, position=pb.homes[vid], fuel=100.0,
+                                                                       committed=held[vid]),
+                          previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2})) for vid, n in negs.items()}
+    out = {vid: n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome for vid, n in negs.items()}
+    assert out[2].itinerary.committed and out[2].itinerary.visits[0].target == 3
+    assert not out[1].itinerary.committed and not out[1].itinerary.visits
+    assert (negs[1].released, negs[2].released) == (1, 0)
+    # a peer's commitment known only from an old proposal (not heard this epoch) releases nothing
+    again = negs[2].begin(epoch=31, now=31, situation=VehicleSituation(vehicle=2, position=pb.homes[2], fuel=100.0,
+                                                                       committed=Visit(target=3, arrive=50, done=51)),
+                          previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
+    assert again.proposal.itinerary.committed
+    assert negs[2].on_proposals([], alive=frozenset({1, 2})).outcome.itinerary.committed

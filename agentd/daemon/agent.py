@@ -282,7 +282,8 @@ class Agent(Inbound, Catchup):
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
         self.negotiator = make_negotiator(b.mission.negotiation.kind, b.problem, self.vid, rng=rng,
                                           max_expansions=self.config.max_expansions, align=PLAN_ALIGN_EPOCHS,
-                                          margin=b.problem.epoch_steps + FLIGHT_MARGIN_STEPS, defer_plans=True)
+                                          margin=b.problem.epoch_steps + FLIGHT_MARGIN_STEPS,
+                                          lag=b.problem.epoch_steps, defer_plans=True)
         self.driver.negotiator = self.negotiator
         # DSA waits at most the mission's round timeout per round; the patrol exchange may use the whole Planning
         # budget (the verified bound on how long a reaction may take), so a slow link delays it, never stalls it
@@ -461,9 +462,16 @@ class Agent(Inbound, Catchup):
             await self._publish_proposal(Proposal(vehicle=self.vid, epoch=b.epoch, round=rnd, itinerary=empty))
 
     async def enable(self, it: Itinerary) -> None:
-        """Adopt the agreed itinerary and fly its committed visit."""
+        """Adopt the agreed itinerary and fly its committed visit (or stop where it is, if the epoch released it)."""
         b = self.beliefs
+        was = self._committed_id(b.itinerary)
         self._set_itinerary(it)
+        if was is not None and not it.committed and self.flight.leg is not None and self.flight.observing is None:
+            # the negotiation let the commitment go (a peer holds the same target and completes first): hold here
+            log.info("commitment.released target=%s", was)
+            self.flight.leg = None
+            await self.flight.hold()
+            return
         if not it.committed or not it.visits or b.position is None or b.geometry is None or b.mission is None:
             return
         target_id = b.problem.ids[it.visits[0].target]  # type: ignore[union-attr]
@@ -509,7 +517,8 @@ class Agent(Inbound, Catchup):
         out.update({f"flight_{k}": v for k, v in self.flight.counters.items()})
         out.update(self.scheduler.counters)
         out["stale_plans"] = getattr(self.negotiator, "stale_plans", 0)
-        out["rejoin_waits"] = getattr(self.negotiator, "rejoin_waits", 0)
+        for name in ("rejoin_waits", "disagreements", "disagreement_replans", "released"):
+            out[name] = getattr(self.negotiator, name, 0)
         out.update({f"verifier_{k}": v for k, v in getattr(self.verifier, "counters", {}).items()})
         return out
 

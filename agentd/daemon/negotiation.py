@@ -36,7 +36,7 @@ def to_wire(p: Proposal, problem: Problem, mission: Mission, revision: int, sent
         vehicle=p.vehicle, epoch=p.epoch, round=p.round, revision=revision,
         committed=problem.ids[it.visits[0].target] if it.committed and it.visits else None,
         itinerary=tuple(wire.Visit(target=problem.ids[v.target], eta=v.done * mission.step_s) for v in it.visits),
-        utility=float(it.utility), sent_at=sent_at, taking=p.taking)
+        utility=float(it.utility), sent_at=sent_at, taking=p.taking, plan=p.plan)
 
 
 def from_wire(m: wire.Proposal, problem: Problem, mission: Mission) -> Proposal | None:
@@ -49,7 +49,7 @@ def from_wire(m: wire.Proposal, problem: Problem, mission: Mission) -> Proposal 
         done = int(round(v.eta / mission.step_s))
         visits.append(Visit(target=k, arrive=max(0, done - problem.t_obs), done=done))
     committed = m.committed is not None and bool(visits) and problem.ids[visits[0].target] == m.committed
-    return Proposal(vehicle=m.vehicle, epoch=m.epoch, round=m.round, taking=m.taking,
+    return Proposal(vehicle=m.vehicle, epoch=m.epoch, round=m.round, taking=m.taking, plan=m.plan,
                     itinerary=Itinerary(vehicle=m.vehicle, visits=tuple(visits), committed=committed, utility=m.utility))
 
 

@@ -15,14 +15,18 @@ __all__ = ["Action", "Done", "DsaNegotiator", "Negotiator", "Outcome", "PatrolNe
 
 
 def make_negotiator(kind: NegotiationKind | str, problem: Problem, vehicle: int, *, rng: random.Random,
-                    max_expansions: int = 48, align: int = 1, margin: int = 0, defer_plans: bool = False) -> Negotiator:
+                    max_expansions: int = 48, align: int = 1, margin: int = 0, lag: int = 0,
+                    defer_plans: bool = False) -> Negotiator:
     """The mission's negotiator for ``vehicle`` (``defer_plans``: the driver builds patrol plans off-line).
 
-    ``align`` and ``margin`` are the patrol's: plans rebuilt on multiples of
-    ``align`` epochs, ``margin`` steps allowed per visit for real flight.
+    ``align``, ``margin`` and ``lag`` are the patrol's: plans rebuilt on
+    multiples of ``align`` epochs, ``margin`` steps allowed per visit for real
+    flight, observations younger than ``lag`` steps left out of plans (they may
+    still be in flight to a peer).
     """
     kind = NegotiationKind(kind)
     if kind is NegotiationKind.DSA:
         return DsaNegotiator(problem, vehicle, rng=rng, max_expansions=max_expansions)
-    return PatrolNegotiator(problem, vehicle, align=align, margin=margin, builder=None if defer_plans else patrol_build)
+    return PatrolNegotiator(problem, vehicle, align=align, margin=margin, lag=lag,
+                            builder=None if defer_plans else patrol_build)
 

@@ -36,6 +36,7 @@ class Proposal:
     round: int  # 1-based exchange within the epoch (DSA: n_neg + 1 is the commit round)
     itinerary: Itinerary
     taking: bool = False  # patrol: the proposer takes its first visit as a new commitment this epoch unless beaten
+    plan: int | None = None  # patrol: digest of the inputs of the proposer's plan (equal digests: equal plans)
 
 
 @dataclass(frozen=True)

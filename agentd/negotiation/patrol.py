@@ -32,6 +32,7 @@ not hear each other; the first proposal that gets through resolves it.
 from __future__ import annotations
 
 import enum
+import zlib
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -44,6 +45,8 @@ from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
 
 STALE_FACTOR = 2.5  # a target unobserved this many times its planned gap means the plans disagree
 REJOIN_WAIT_EPOCHS = 3  # a peer back in sight: take nothing new until its proposal arrived, at most this long
+DISAGREE_EPOCHS = 3  # a peer announcing another plan this many epochs in a row: plan again together
+DISAGREE_REPLAN_EPOCHS = 10  # ... at most once per this many epochs
 
 
 class State(enum.Enum):
@@ -65,6 +68,13 @@ class PlanInputs:
 Builder = Callable[[Problem, PlanInputs], PatrolPlan]
 
 
+def digest(inputs: PlanInputs) -> int:
+    """A 32-bit digest of ``inputs``, the same on every vehicle for the same inputs (announced in proposals)."""
+    starts = tuple((v, s.ready, s.at, s.steps_to) for v, s in sorted(inputs.starts.items()))
+    text = repr((inputs.key, inputs.now, starts, inputs.last_obs, inputs.margin))
+    return zlib.crc32(text.encode())
+
+
 def build(problem: Problem, inputs: PlanInputs) -> PatrolPlan:
     """Build the plan for ``inputs`` (what the batch simulator calls inline and the daemon off its loop)."""
     return plan_patrol(problem, inputs.starts, inputs.now, last_obs=inputs.last_obs or None, margin=inputs.margin)
@@ -77,16 +87,17 @@ class PatrolNegotiator:
     exchanges = 1
 
     def __init__(self, problem: Problem, vehicle: int, *, align: int = 1, slack: int = 2, margin: int = 0,
-                 builder: Builder | None = build) -> None:
+                 lag: int = 0, builder: Builder | None = build) -> None:
         if vehicle not in problem.homes:
             raise PlanningError(f"vehicle {vehicle} is not in the mission")
-        if align < 1 or slack < 0 or margin < 0:
-            raise PlanningError(f"align must be >= 1, slack and margin >= 0, got {align}, {slack}, {margin}")
+        if align < 1 or slack < 0 or margin < 0 or lag < 0:
+            raise PlanningError(f"align must be >= 1, slack, margin and lag >= 0, got {align}, {slack}, {margin}, {lag}")
         self.problem = problem
         self.vehicle = vehicle
         self.align = align
         self.slack = slack
         self.margin = margin
+        self.lag = lag  # steps an observation may still be in flight to some peer: plans ignore younger ones
         self.builder = builder  # None: the driver builds plans itself (``wanted`` / ``install``)
         self.plan: PatrolPlan | None = None
         self.plan_key: tuple[object, ...] | None = None
@@ -105,8 +116,17 @@ class PatrolNegotiator:
         self._installed_at = 0
         self._members: frozenset[int] = frozenset()  # the peers in sight at the last epoch
         self._rejoined: dict[int, int] = {}  # epoch each peer in sight came (back) into sight
+        self._obs: list[int] = []  # each target's last observation as seen at the last epoch
+        self._obs_before: list[int] = []  # ... and the one before it
+        self.plan_digest: int | None = None  # digest of the inputs of the plan I fly (or am building)
+        self._peer_digests: dict[int, tuple[int, int | None]] = {}  # (epoch, digest) of each peer's last proposal
+        self._disagree_from: int | None = None  # first epoch of the current run of epochs with a disagreeing peer
+        self._forced_at = -DISAGREE_REPLAN_EPOCHS
+        self.disagreements = 0  # epochs in which a peer heard announced another plan
+        self.disagreement_replans = 0  # plans dropped because peers kept announcing other plans
         self.stale_plans = 0  # plans dropped because a target waited far past its planned gap
         self.rejoin_waits = 0  # epochs a due visit waited for a peer back in sight to be heard
+        self.released = 0  # commitments let go because a peer heard holds the same target and completes first
 
     @property
     def epoch(self) -> int:
@@ -153,11 +173,48 @@ class PatrolNegotiator:
             return
         mine = situation if situation.committed is not None else views.get(self.vehicle, situation)
         starts = {v: self._start(v, now, mine if v == self.vehicle else views.get(v)) for v in members}
-        inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=tuple(last_obs), margin=self.margin)
-        if self.builder is None:
-            self.wanted = inputs
+        inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=self._settled_obs(now), margin=self.margin)
+        self.plan_digest = digest(inputs)
+        if self.builder is None:  # the driver builds it; until then I fly the old one, the digest says the new
+            self.wanted, self.plan_key = inputs, key
             return
         self.install(self.builder(self.problem, inputs), key)
+
+    def _see_obs(self, last_obs: Sequence[int]) -> None:
+        if len(self._obs) != len(last_obs):
+            self._obs, self._obs_before = list(last_obs), list(last_obs)
+            return
+        for k, t in enumerate(last_obs):
+            if t != self._obs[k]:
+                self._obs_before[k], self._obs[k] = self._obs[k], t
+
+    def _settled_obs(self, now: int) -> tuple[int, ...]:
+        """Each target's last observation older than ``lag`` steps: one every peer has received by now.
+
+        An observation made just before a re-plan reaches the observer at once
+        and its peers a link delay later; planning from it would let equal
+        knowledge differ by what is in flight. Younger ones give way to the one
+        before them, as seen by every vehicle alike.
+        """
+        return tuple(t if t <= now - self.lag else before for t, before in zip(self._obs, self._obs_before))
+
+    def _note_digests(self, heard: Iterable[Proposal]) -> None:
+        """Count epochs in which a peer heard flies another plan; if it goes on, plan again (all at once)."""
+        mine = self.plan_digest
+        odd = any(p.vehicle != self.vehicle and p.epoch == self._epoch and p.plan is not None and mine is not None
+                  and p.plan != mine for p in heard)
+        if not odd:
+            self._disagree_from = None
+            return
+        self.disagreements += 1
+        if self._disagree_from is None:
+            self._disagree_from = self._epoch
+        if (self._epoch - self._disagree_from + 1 >= DISAGREE_EPOCHS
+                and self._epoch - self._forced_at >= DISAGREE_REPLAN_EPOCHS):
+            self.plan_key = None  # the next aligned epoch rebuilds it, from what we know alike by then
+            self._forced_at = self._epoch
+            self._disagree_from = None
+            self.disagreement_replans += 1
 
     def rebase(self, problem: Problem) -> None:
         """The mission's geometry changed (a zone came or went): plan again over the new legs."""
@@ -222,8 +279,10 @@ class PatrolNegotiator:
         return None
 
     def install(self, plan: PatrolPlan, key: tuple[object, ...]) -> None:
-        """Adopt a plan built for ``key``; my slot is joined anew."""
-        self.plan, self.plan_key, self.wanted = plan, key, None
+        """Adopt a plan built for ``key``; my slot is joined anew (a newer plan still wanted stays wanted)."""
+        self.plan = plan
+        if self.wanted is None or self.wanted.key == key:
+            self.plan_key, self.wanted = key, None
         self._pos = self._next = None
         self._gaps = plan.planned_gaps()
         self._installed_at = self._now
@@ -265,6 +324,7 @@ class PatrolNegotiator:
         members = alive if alive is not None else frozenset(self.problem.homes)
         self._settle_claims(situation)
         self._note_members(frozenset(members))
+        self._see_obs(last_obs)
         self._check_plan(now, last_obs)
         self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
@@ -279,7 +339,8 @@ class PatrolNegotiator:
             else:
                 visits.append(Visit(target=k, arrive=done - self.problem.t_obs, done=done))
         mine = Itinerary(vehicle=self.vehicle, visits=tuple(visits), committed=situation.committed is not None)
-        return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine, taking=taking))
+        return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine, taking=taking,
+                             plan=self.plan_digest))
 
     def _travel(self, situation: VehicleSituation, k: int) -> int:
         start = self._start(self.vehicle, self._now, situation)
@@ -345,18 +406,40 @@ class PatrolNegotiator:
                     return True
         return False
 
+    def _held_first_by(self, mine: Visit, heard: set[int]) -> int | None:
+        """A peer heard this epoch that holds my committed target too and completes it first (then: lower id).
+
+        Only a partition (or a late link) can let two vehicles hold one target:
+        each half took it while the other was out of hearing. Once both hear
+        each other's proposal of the same epoch, both order the two the same
+        way and exactly one releases it.
+        """
+        for vid in sorted(heard):
+            it = self.known.get(vid)
+            if it is None or not it.committed or not it.visits or it.visits[0].target != mine.target:
+                continue
+            if (it.visits[0].done, vid) < (mine.done, self.vehicle):
+                return vid
+        return None
+
     def on_proposals(self, received: Iterable[Proposal], *, alive: frozenset[int] | None = None) -> Action:
         """Decide the epoch from the peers' announcements heard (missing ones: their last known)."""
         if self.state is not State.AWAIT_PROPOSALS:
             raise PlanningError(f"negotiator of vehicle {self.vehicle}: event 'proposals' is illegal in state {self.state.value!r}")
         self.state = State.IDLE
+        received = list(received)
         heard = self._heard(received)
+        self._note_digests(received)
         assert self._situation is not None
         self._settle_claims(self._situation)  # late proposals of past epochs included
         expected = (alive if alive is not None else frozenset(self.known)) - {self.vehicle}
         complete = expected <= heard
         sit = self._situation
         assert sit is not None
+        if sit.committed is not None and self._held_first_by(sit.committed, heard) is not None:
+            self.released += 1  # two of us fly to one target (a cut healed): the later one lets it go
+            self._collisions += 1
+            return Done(Outcome(itinerary=Itinerary(vehicle=self.vehicle), complete=complete, replans=0, collisions=1))
         if sit.committed is not None or self._next is None:
             kept = Itinerary(vehicle=self.vehicle, visits=(sit.committed,) if sit.committed else (),
                              committed=sit.committed is not None)
