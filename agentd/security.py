@@ -12,7 +12,8 @@ must not steer another), and the revision is new for that (key, type): a revisio
 equal to the last accepted one with the same body is a ``duplicate`` (a GCS
 re-announcing, a peer re-serving the mission), anything else not above it is a
 ``replay``. Each rejection raises :class:`agentd.wire.MessageRejected` with that
-reason, bumps ``verifier.counters[reason]`` and logs one line. The guard (last
+reason, bumps ``verifier.counters[reason]`` and logs one line (at most one per
+reason every 5 s, saying how many were suppressed). The guard (last
 revision and body digest per key and type) is exported and imported as plain
 data so the state store keeps it across restarts. :meth:`Verifier.authentic`
 runs only the signature checks, for signed commands a peer relays long after
@@ -35,6 +36,7 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from agentd.errors import MissionError
+from agentd.ratelimit import RateLimiter
 from agentd.wire import (SIGNED_TYPES, Command, MessageRejected, MissionOffer, SignedMessage, canonical,
                          decode_envelope, envelope_bytes, from_body, to_body)
 
@@ -161,11 +163,15 @@ class Verifier:
             self._keys = {key_id(k): k for k in trusted_keys}
         self._last: dict[tuple[str, str], tuple[int, str]] = {}
         self.counters: dict[str, int] = {"accepted": 0, **{r: 0 for r in REJECTIONS}}
+        self._log_limit = RateLimiter()  # a flood of forgeries on a plain link must not fill the log
 
     def _reject(self, reason: str, detail: str) -> MessageRejected:
         self.counters[reason] += 1
-        level = logging.INFO if reason == "duplicate" else logging.WARNING
-        log.log(level, "security.rejected reason=%s %s", reason, detail, extra={"event": "security.rejected", "reason": reason})
+        suppressed = self._log_limit.allow(reason)
+        if suppressed is not None:
+            level = logging.INFO if reason == "duplicate" else logging.WARNING
+            log.log(level, "security.rejected reason=%s suppressed=%d %s", reason, suppressed, detail,
+                    extra={"event": "security.rejected", "reason": reason})
         return MessageRejected(reason, detail)
 
     def check(self, payload: bytes) -> Verified:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 
+import pytest
+
 from agentd.daemon.plausibility import (MAX_SKEW_WALL_S, RateLimitedLog, epoch_problem, member_problem,
                                         time_problem)
 
@@ -43,3 +45,17 @@ def test_drop_warnings_are_rate_limited_per_kind_and_reason_and_say_how_many_wer
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 3
     assert "suppressed=0" in lines[0] and "suppressed=999 detail=after the pause" in lines[2]
+
+
+def test_verifier_warnings_are_rate_limited_per_reason(tmp_path, caplog):
+    from agentd.security import Verifier, generate_keypair, load_verify_keys
+    from agentd.wire import MessageRejected
+
+    generate_keypair(tmp_path / "keys")
+    v = Verifier(load_verify_keys(tmp_path / "keys"), fleet="demo")
+    with caplog.at_level(logging.WARNING, logger="agentd.security"):
+        for _ in range(500):
+            with pytest.raises(MessageRejected):
+                v.verify(b"\xc1 garbage")
+    assert v.counters["malformed"] == 500
+    assert [r.reason for r in caplog.records if getattr(r, "event", None) == "security.rejected"] == ["malformed"]

@@ -1,4 +1,4 @@
-"""What a well-formed peer message must also be to be believed, and a log that a flood cannot fill.
+"""What a well-formed peer message must also be to be believed (the drop log a flood cannot fill: agentd.ratelimit).
 
 ``wire.decode`` checks a message on its own (types, finite numbers, bounded
 sizes). What it cannot check needs the mission and the clock: that the sender
@@ -10,14 +10,13 @@ allowed. Those checks are pure functions here (time passed in); the handlers in
 
 from __future__ import annotations
 
-import logging
 import math
-import time
-from collections.abc import Callable, Collection
+from collections.abc import Collection
+
+from agentd.ratelimit import WARN_EVERY_S, RateLimitedLog  # noqa: F401 - re-exported: the handlers' drop log
 
 MAX_SKEW_WALL_S = 5.0  # how far ahead of our clock a peer's clock may run, wall seconds (NTP/PTP does far better)
 MAX_EPOCHS_AHEAD = 2  # a proposal for an epoch further ahead than this is not from a synchronised peer
-WARN_EVERY_S = 5.0  # at most one warning per (kind, reason) per this many wall seconds
 
 # every reason a handler drops a decoded message for (the codec's own reasons come from MessageRejected)
 WRONG_SENDER = "wrong_sender"  # the body names another vehicle than the key it came on
@@ -52,26 +51,3 @@ def member_problem(vehicle: int, members: Collection[int] | None) -> str | None:
     return None
 
 
-class RateLimitedLog:
-    """Warnings per (kind, reason) at most every ``every_s`` seconds, each saying how many were suppressed."""
-
-    def __init__(self, logger: logging.Logger, every_s: float = WARN_EVERY_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        self._log = logger
-        self._every = every_s
-        self._clock = clock
-        self._last: dict[tuple[str, str], float] = {}
-        self._suppressed: dict[tuple[str, str], int] = {}
-
-    def warning(self, kind: str, reason: str, detail: str) -> bool:
-        """Log one ``message.dropped`` line unless one for (kind, reason) went out recently; True if logged."""
-        key = (kind, reason)
-        now = self._clock()
-        if now - self._last.get(key, -math.inf) < self._every:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return False
-        self._last[key] = now
-        suppressed = self._suppressed.pop(key, 0)
-        self._log.warning("message.dropped kind=%s reason=%s suppressed=%d detail=%s", kind, reason, suppressed,
-                          detail[:300], extra={"event": "message.dropped", "reason": reason})
-        return True
