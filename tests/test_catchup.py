@@ -115,6 +115,9 @@ def test_what_a_peer_cannot_make_a_vehicle_take(vehicle, gcs_key, tmp_path, capl
         assert vehicle._merge_constraints(1, relayed(*cases)) == 0
     assert vehicle.zones == [] and vehicle.constraints_digest() == ""
     assert vehicle.counters["rejected_gcs"] == 6  # all but the stale one, which is only out of date
+    assert {k: v for k, v in vehicle.counters.items() if k.startswith("rejected_") and k != "rejected_gcs"} == {
+        "rejected_unknown_key": 1, "rejected_not_addressed": 1, "rejected_wrong_type": 2, "rejected_invalid": 1,
+        "rejected_malformed": 1}  # by reason, summing to the total
     assert "constraints.stale peer=1 id=stale" in caplog.text
 
 

@@ -193,28 +193,33 @@ class Catchup:
         if msg is None or self.beliefs.mission is None or msg.revision != self.beliefs.revision:
             return 0
         taken = 0
+        peer = f"vehicle-{vehicle}"
         for envelope in msg.commands:
             try:
                 verified = self.verifier.authentic(envelope)
-            except PeerProtocolError:
-                self.counters["rejected_gcs"] += 1
+            except PeerProtocolError as e:
+                self._refuse("constraints", peer, getattr(e, "reason", None) or "malformed", e, logged=True)
                 continue  # the verifier logged why
             cmd = verified.message
-            if not isinstance(cmd, wire.Command) or cmd.kind not in CONSTRAINT_KINDS or not self._addressed(cmd):
-                self.counters["rejected_gcs"] += 1
-                log.warning("constraints.rejected peer=%d reason=not a zone command for this vehicle", vehicle)
+            if not isinstance(cmd, wire.Command) or cmd.kind not in CONSTRAINT_KINDS:
+                self._refuse("constraints", peer, "wrong_type", f"relayed a {cmd.TYPE} that is not a zone command")
                 continue
-            if not self._for_our_revision(cmd):
+            if not self._addressed(cmd):
+                self._refuse("constraints", peer, "not_addressed",
+                             f"relayed a {cmd.kind} for vehicle {cmd.target_vehicle}, this is vehicle {self.vid}")
+                continue
+            problem = self._revision_problem(cmd)
+            if problem is not None:
+                self._refuse("constraints", peer, "wrong_revision", f"relayed a {cmd.kind} {problem}")
                 continue
             if self._mission_issued_at is not None and cmd.issued_at < self._mission_issued_at:
                 log.info("constraints.stale peer=%d id=%s: signed before the mission it was relayed for",
                          vehicle, cmd.args.get("id"))
                 continue
             try:
-                taken += self._take_constraint(cmd, envelope, verified.digest, source=f"vehicle-{vehicle}")
+                taken += self._take_constraint(cmd, envelope, verified.digest, source=peer)
             except MissionError as e:
-                self.counters["rejected_gcs"] += 1
-                log.warning("constraints.rejected peer=%d error=%s", vehicle, e)
+                self._refuse("constraints", peer, "invalid", e)
         return taken
 
     def _addressed(self: "Agent", cmd: wire.Command) -> bool:

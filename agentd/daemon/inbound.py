@@ -3,7 +3,9 @@
 Every Zenoh handler here runs on the asyncio loop (the transport guarantees
 it). Each payload is decoded and validated; anything malformed is dropped,
 counted and logged, never fatal. GCS missions and commands must pass the
-``Verifier`` (trusted Ed25519 key, fresh revision). Valid messages become
+``Verifier`` (trusted Ed25519 key, this fleet, fresh revision) and then the
+daemon's own checks (addressee, mission revision, a well-formed zone or
+template); only a message that passed them all advances the replay guard. Valid messages become
 perceptions on the agent's queue; peer proposals also go straight to the
 negotiation inbox, so a negotiation in progress never waits behind the queue.
 """
@@ -134,67 +136,98 @@ class Inbound:
         self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
         self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
 
-    def _verified(self: "Agent", payload: bytes, kind: str) -> Verified | None:
+    def _refuse(self: "Agent", event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None:
+        """Count a refused GCS message in ``rejected_gcs`` and ``rejected_<reason>``; warn, rate-limited.
+
+        ``logged``: the verifier already wrote its own (rate-limited) ``security.rejected`` line.
+        """
+        self.counters["rejected_gcs"] = self.counters.get("rejected_gcs", 0) + 1
+        name = f"rejected_{reason}"
+        self.counters[name] = self.counters.get(name, 0) + 1
+        if logged:
+            return
+        logs = self.__dict__.setdefault("_refusal_logs", {})
+        if event not in logs:
+            logs[event] = RateLimitedLog(log, event=f"{event}.rejected")
+        logs[event].warning(kind, reason, str(detail))
+
+    def _checked(self: "Agent", payload: bytes, event: str, cls: type[M]) -> Verified | None:
+        """A GCS envelope whose signature, fleet and freshness hold, of type ``cls``; None once refused.
+
+        Nothing is recorded in the replay guard here: the caller accepts it only
+        once every other check passed, so a refused message never burns its
+        revision (the legitimate resend with that revision must still get in).
+        """
         try:
             verified = self.verifier.check(payload)
-            self.verifier.accept(verified)
-            return verified
         except PeerProtocolError as e:
-            if getattr(e, "reason", None) == "duplicate":
-                return None  # a re-announcement or a peer re-serving what we hold: benign (the verifier logs it)
-            self.counters["rejected_gcs"] += 1
-            log.warning("gcs.rejected kind=%s reason=%s", kind, e)
+            reason = getattr(e, "reason", None) or "malformed"
+            if reason != "duplicate":  # a re-announcement or a peer re-serving what we hold: benign
+                self._refuse(event, "?", reason, e, logged=True)
             return None
+        if not isinstance(verified.message, cls):
+            self._refuse(event, verified.message.TYPE, "wrong_type",
+                         f"a signed {verified.message.TYPE} where a {cls.TYPE} belongs")  # type: ignore[attr-defined]
+            return None
+        return verified
+
+    def _accept(self: "Agent", verified: Verified) -> None:
+        """Record a message that passed every check in the replay guard, and keep the guard on disk."""
+        self.verifier.accept(verified)
+        self.store.save_replay_guard(self.verifier.export_guard())
 
     def _on_mission(self: "Agent", key: str, payload: bytes) -> None:
-        verified = self._verified(payload, "mission")
-        msg = verified.message if verified is not None else None
-        if not isinstance(msg, wire.MissionOffer):
+        verified = self._checked(payload, "mission", wire.MissionOffer)
+        if verified is None:
             return
+        msg = verified.message
+        assert isinstance(msg, wire.MissionOffer)
         if msg.revision <= self.beliefs.revision:
-            return
+            return  # not newer than what we fly (another key's older one, a preloaded file's): nothing to take
         try:
             mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
             if self.vid not in {v.id for v in mission.vehicles}:
                 raise MissionError(f"vehicle {self.vid} is not in its vehicles list", source=mission.name, path="vehicles")
         except MissionError as e:
-            self.counters["rejected_gcs"] += 1
-            log.warning("mission.rejected revision=%d error=%s", msg.revision, e)
+            self._refuse("mission", f"revision-{msg.revision}", "invalid", e)
             return
+        self._accept(verified)
         self._mission_envelope = payload
         self._mission_issued_at = msg.issued_at
         self.store.save_mission(msg.revision, msg.mission, envelope=payload)
-        self.store.save_replay_guard(self.verifier.export_guard())
         self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
 
     def _on_cmd(self: "Agent", key: str, payload: bytes) -> None:
-        verified = self._verified(payload, "command")
-        msg = verified.message if verified is not None else None
-        if verified is None or not isinstance(msg, wire.Command):
+        """A live GCS command, checked in the order of docs/PROTOCOL.md ("Commands: the checks")."""
+        verified = self._checked(payload, "command", wire.Command)  # signature, key, fleet, not replayed
+        if verified is None:
             return
-        self.store.save_replay_guard(self.verifier.export_guard())
-        if not self._for_our_revision(msg):
-            return
+        msg = verified.message
+        assert isinstance(msg, wire.Command)
+        if not self._addressed(msg):
+            return self._refuse("command", msg.kind, "not_addressed",
+                                f"addressed to vehicle {msg.target_vehicle}, this is vehicle {self.vid}")
+        problem = self._revision_problem(msg)
+        if problem is not None:
+            return self._refuse("command", msg.kind, "wrong_revision", problem)
         try:
             if msg.kind in CONSTRAINT_KINDS:
-                self._take_constraint(msg, bytes(payload), verified.digest, source="gcs")
-            else:
-                self.queue.put_nowait(OperatorCommand(command=msg))
+                self._check_zone_command(msg.kind, msg.args)
         except MissionError as e:
-            self.counters["rejected_gcs"] += 1
-            log.warning("command.rejected kind=%s error=%s", msg.kind, e)
+            return self._refuse("command", msg.kind, "invalid", e)
+        self._accept(verified)  # only now: every check passed
+        if msg.kind in CONSTRAINT_KINDS:
+            self._take_constraint(msg, bytes(payload), verified.digest, source="gcs")
+        else:
+            self.queue.put_nowait(OperatorCommand(command=msg))
 
-    def _for_our_revision(self: "Agent", cmd: wire.Command) -> bool:
-        """Whether ``cmd`` applies to the mission revision we fly (else refused and counted)."""
+    def _revision_problem(self: "Agent", cmd: wire.Command) -> str | None:
+        """Why ``cmd`` does not apply to the mission revision we fly, or None (it names ours, or none)."""
         if cmd.mission_revision is None or (self.beliefs.mission is not None
                                             and cmd.mission_revision == self.beliefs.revision):
-            return True
-        self.counters["rejected_gcs"] += 1
-        self.counters["rejected_wrong_revision"] = self.counters.get("rejected_wrong_revision", 0) + 1
+            return None
         ours = self.beliefs.revision if self.beliefs.mission is not None else None
-        log.warning("command.rejected kind=%s reason=wrong_revision for mission revision %d, we fly %s", cmd.kind,
-                    cmd.mission_revision, ours)
-        return False
+        return f"bound to mission revision {cmd.mission_revision}, this vehicle flies {ours}"
 
     def _add_constraint(self: "Agent", kind: str, args: dict[str, Any]) -> None:
         """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
