@@ -59,8 +59,9 @@ def _key(p: argparse.ArgumentParser) -> None:
 
 def _vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default="all", metavar="N|all", help="the vehicle addressed (default: all)")
-    p.add_argument("--mission-revision", type=int, metavar="REV",
-                   help="apply only to vehicles flying this mission revision (default: whichever they fly)")
+    p.add_argument("--mission-revision", metavar="REV|any",
+                   help="apply only to vehicles flying this mission revision (default: the highest revision the "
+                        "vehicles say they fly, asked before signing); 'any': whichever each vehicle flies")
 
 
 def build_parser() -> argparse.ArgumentParser:

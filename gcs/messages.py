@@ -13,13 +13,20 @@ long as the GCS clock does not step back. A mission upload takes
 
 Binding. Every signed body names the fleet it is for, so a key trusted by two
 fleets cannot have one fleet's command replayed into the other; a command may
-also name the mission revision it applies to (``--mission-revision``).
+also name the mission revision it applies to. By default a command is bound to
+the mission revision the fleet flies now: the GCS asks the vehicles' status
+first and takes the highest revision any of them flies (:func:`current_revision`),
+so a command drawn against the current mission never steers a vehicle flying
+another one. ``--mission-revision REV`` binds it to REV instead, and
+``--mission-revision any`` sends it unbound (whatever each vehicle flies: for a
+fleet that cannot answer status queries, e.g. an RTL during a link outage).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
+from collections.abc import Iterable, Mapping
 from typing import Any, Literal
 
 from agentd.errors import MissionError
@@ -30,6 +37,8 @@ from agentd.wire import Command, MissionOffer
 from gcs.errors import UsageError
 
 VehicleTarget = int | Literal["all"]
+ANY_REVISION: Literal["any"] = "any"  # --mission-revision any: unbound
+MissionBinding = int | Literal["any"] | None  # None: the fleet's current revision, looked up before signing
 GOALS = tuple(g.value for g in Goal)
 MAX_VEHICLE_ID = 255  # vehicle ids are MAVLink system ids
 
@@ -54,11 +63,23 @@ def mission_offer(mission: Mission, revision: int, now_s: float, fleet: str) -> 
                         issued_at=now_s, fleet=fleet)
 
 
-def parse_mission_revision(value: int | None, option: str = "--mission-revision") -> int | None:
-    """None (any revision) or a mission revision >= 0 a command is bound to."""
-    if value is not None and not 0 <= value <= MAX_REVISION:
-        raise UsageError(option, f"expected a mission revision 0..{MAX_REVISION}, got {value}")
-    return value
+def parse_mission_revision(value: str | int | None, option: str = "--mission-revision") -> MissionBinding:
+    """What a command is bound to: None (look up the fleet's current revision), ``"any"``, or a revision >= 0."""
+    if value is None or value == ANY_REVISION:
+        return value  # type: ignore[return-value]
+    try:
+        rev = int(value)
+    except (TypeError, ValueError):
+        raise UsageError(option, f"expected a mission revision 0..{MAX_REVISION} or 'any', got {value!r}") from None
+    if not 0 <= rev <= MAX_REVISION:
+        raise UsageError(option, f"expected a mission revision 0..{MAX_REVISION} or 'any', got {rev}")
+    return rev
+
+
+def current_revision(statuses: Iterable[Mapping[str, Any]]) -> int | None:
+    """The highest mission revision the vehicles' status replies say they fly (None if none flies one)."""
+    revs = [s.get("revision") for s in statuses]
+    return max((r for r in revs if type(r) is int and r >= 0), default=None)
 
 
 def parse_vehicle(text: str, option: str = "--vehicle") -> VehicleTarget:

@@ -21,7 +21,7 @@ from typing import Any, TextIO
 from agentd.errors import MissionError
 from agentd.model.mission import Mission
 from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat
-from agentd.security import generate_keypair, key_id, load_signing_key, sign_message
+from agentd.security import SigningKey, generate_keypair, key_id, load_signing_key, sign_message
 from gcs import messages
 from gcs.config import GcsConfig
 from gcs.errors import GcsFailure, UsageError
@@ -40,7 +40,10 @@ async def _open(config: GcsConfig, opener: Opener | None) -> Link:
 
 
 def _signed(message: Any, key_path: Path, source: str) -> tuple[bytes, str]:
-    key = load_signing_key(key_path)
+    return _signed_with(message, load_signing_key(key_path), source)
+
+
+def _signed_with(message: Any, key: SigningKey, source: str) -> tuple[bytes, str]:
     try:
         return sign_message(message, key), key.id
     except ValueError as e:  # the one way a valid message fails: over the payload limit
@@ -216,20 +219,46 @@ async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | N
 
 async def send_command(config: GcsConfig, kind: str, target: messages.VehicleTarget, args: dict[str, Any],
                        key_path: Path, *, opener: Opener | None = None, out: TextIO | None = None,
-                       now: float | None = None, mission_revision: int | None = None) -> int:
-    """Sign and publish one Command for this fleet; exit 1 if no addressed vehicle was seen alive."""
-    now = time.time() if now is None else now
-    cmd = messages.command(kind, target, args, now, config.fleet, mission_revision)
-    payload, kid = _signed(cmd, key_path, f"{kind} command")
-    key = config.keys.cmd(target)
+                       now: float | None = None, mission_revision: messages.MissionBinding = None) -> int:
+    """Sign and publish one Command for this fleet; exit 1 if no addressed vehicle was seen alive.
+
+    ``mission_revision``: None binds the command to the fleet's current mission
+    revision, asked from the vehicles' status before signing (exit 1, nothing
+    sent, when no vehicle says which it flies); ``"any"`` sends it unbound; a
+    number binds it to that revision.
+    """
+    key = load_signing_key(key_path)  # a bad key file, a bad or oversized command fail before any session opens
+    _signed_with(messages.command(kind, target, args, time.time() if now is None else now, config.fleet, 0), key,
+                 f"{kind} command")
+    started = time.monotonic()
     link = await _open(config, opener)
     try:
-        alive = await link.presence(None if target == "all" else [target], time.monotonic() + config.timeout_s)
-        await link.publish(key, payload)
+        alive = await link.presence(None if target == "all" else [target], started + config.timeout_s)
+        bound = None if mission_revision == messages.ANY_REVISION else mission_revision
+        if mission_revision is None:
+            remaining = config.timeout_s - (time.monotonic() - started)
+            statuses = (await link.statuses(max(QUERY_S, remaining))).statuses
+            bound = messages.current_revision(statuses.values())
+            if bound is None:
+                raise GcsFailure(
+                    f"no vehicle of fleet {config.fleet!r} said which mission revision it flies within "
+                    f"{config.timeout_s:g} s, so the {kind} command was not sent: check --connect / --fleet, or give "
+                    "--mission-revision REV (or 'any' for whichever each vehicle flies)")
+            addressed = statuses if target == "all" else {v: s for v, s in statuses.items() if v == target}
+            for vid, status in sorted(addressed.items()):
+                if status.get("revision") != bound:
+                    print(f"gcs: warning: vehicle {vid} flies mission revision {status.get('revision')}, not {bound}: "
+                          "it will refuse this command until it catches up", file=sys.stderr)
+        now = time.time() if now is None else now
+        cmd = messages.command(kind, target, args, now, config.fleet, bound)
+        payload, kid = _signed_with(cmd, key, f"{kind} command")
+        cmd_key = config.keys.cmd(target)
+        await link.publish(cmd_key, payload)
     finally:
         await link.close()
     reached = sorted(alive) if target == "all" else sorted(alive & {target})
-    print(f"{kind} revision {cmd.revision} signed by key {kid}, published on {key}; "
+    binding = "any mission revision" if bound is None else f"mission revision {bound}"
+    print(f"{kind} revision {cmd.revision} for {binding} signed by key {kid}, published on {cmd_key}; "
           f"vehicles alive: {', '.join(map(str, reached)) or 'none'}", file=out)
     if not reached:
         who = "no vehicle" if target == "all" else f"vehicle {target}"

@@ -180,7 +180,9 @@ class Server:
         try:
             action = await self._checked(request)
             now = time.time()
-            cmd = messages.command(action.kind, action.target, action.args, now, self.config.fleet)
+            # bound to the highest mission revision the fleet's last status replies name (unbound before any)
+            bound = messages.current_revision(t.status for t in self.view.vehicles.values() if t.status)
+            cmd = messages.command(action.kind, action.target, action.args, now, self.config.fleet, bound)
             payload = sign_message(cmd, self.opts.key)
         except ActionRefused as e:
             return self._refused(e)

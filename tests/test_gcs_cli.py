@@ -283,6 +283,43 @@ def test_command_to_an_absent_vehicle_exits_1(key, capsys):
     assert "vehicle 3 was seen alive" in capsys.readouterr().err
 
 
+def test_commands_are_bound_to_the_highest_mission_revision_the_fleet_flies(key, capsys):
+    async def go(g):
+        vs = [g.vehicle(1, key[1], revision=5), g.vehicle(2, key[1], revision=7)]
+        rc, out = await g.gcs("rtl", "--key", str(key[0]))
+        return rc, out, vs
+
+    g, (rc, out, vs) = on_ground(go)
+    assert rc == 0, out
+    assert [c.mission_revision for v in vs for _, c in v.commands] == [7, 7]
+    assert "for mission revision 7" in out
+    assert "vehicle 1 flies mission revision 5, not 7: it will refuse this command" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, bound", [("3", 3), ("any", None)])
+def test_mission_revision_overrides_the_current_one(key, option, bound):
+    async def go(g):
+        v = g.vehicle(1, key[1], revision=7)
+        rc, out = await g.gcs("hold", "--mission-revision", option, "--key", str(key[0]))
+        return rc, out, v
+
+    g, (rc, out, v) = on_ground(go)
+    assert rc == 0 and [c.mission_revision for _, c in v.commands] == [bound], out
+    assert ("for any mission revision" if bound is None else f"for mission revision {bound}") in out
+
+
+def test_a_command_is_not_sent_when_no_vehicle_says_which_revision_it_flies(key, capsys):
+    async def go(g):
+        g.vehicle(1, key[1], status=lambda v: {"vehicle": 1, "revision": None})  # alive, no mission yet
+        return await g.gcs("--timeout", "0.5", "rtl", "--key", str(key[0]))
+
+    g, (rc, _) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc == 1 and "said which mission revision it flies" in err and "--mission-revision" in err
+    assert "Traceback" not in err
+    assert not [k for k, _ in g.heard if "/gcs/cmd/" in k]  # nothing was published
+
+
 @pytest.mark.parametrize("argv, message", [
     (["nfz", "add", "--id", "z", "--polygon", "0,0 1,x 2,2"], "--polygon: point 2"),
     (["nfz", "add", "--id", "z", "--polygon", "0,0 10,10 10,0 0,10"], "nfz add: polygon"),
@@ -292,6 +329,8 @@ def test_command_to_an_absent_vehicle_exits_1(key, capsys):
     (["goal", "min_eci", "--w-eci", "2"], "--w-eci: weights apply only"),
     (["--timeout", "-1", "rtl"], "--timeout"),
     (["--connect", "localhost", "rtl"], "--connect"),
+    (["rtl", "--mission-revision", "-1"], "--mission-revision: expected a mission revision"),
+    (["hold", "--mission-revision", "latest"], "--mission-revision: expected a mission revision"),
 ])
 def test_bad_command_input_exits_2_and_opens_nothing(key, capsys, argv, message):
     g, (rc, _) = on_ground(lambda g: g.gcs(*argv, "--key", str(key[0])))

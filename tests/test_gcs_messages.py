@@ -74,3 +74,18 @@ def test_command_revision_is_ms_and_kind_checked():
     assert c.revision == 1_700_000_000_500 and c.target_vehicle == "all"
     with pytest.raises(MissionError, match="kind must be one of"):
         messages.command("land", 1, {}, 1.0, "demo")
+
+
+def test_mission_revision_binding_is_the_current_one_any_or_a_number():
+    assert messages.parse_mission_revision(None) is None  # look up the fleet's current revision
+    assert messages.parse_mission_revision("any") == "any"
+    assert messages.parse_mission_revision("42") == 42 and messages.parse_mission_revision(0) == 0
+    for bad in ("-1", "x", "4.5", ""):
+        with pytest.raises(UsageError, match="--mission-revision: expected a mission revision .* or 'any'"):
+            messages.parse_mission_revision(bad)
+
+
+def test_the_current_revision_is_the_highest_any_vehicle_flies():
+    assert messages.current_revision([{"revision": 5}, {"revision": 7}, {"revision": None}, {}]) == 7
+    assert messages.current_revision([{"revision": None}, {"revision": True}, {"revision": "9"}, {}]) is None
+    assert messages.current_revision([]) is None

@@ -219,6 +219,12 @@ async def test_actions_are_signed_and_sent_and_bad_ones_send_nothing(tmp_path: P
             assert r.status == 200 and [a["vehicle"] for a in rows] == [1, 2, 3, 4]  # the mission's 3 and 4 too
             assert [a["now"] for a in rows][2:] == ["never heard from"] * 2
         assert not any(v.commands for v in s.vehicles)  # a preview sends nothing
+        s.vehicles[1].revision = 4  # the fleet's current mission revision, as the status polls say
+        for _ in range(200):
+            if all(t.status.get("revision") is not None for t in s.view.vehicles.values()) and len(s.view.vehicles) == 2 \
+                    and s.view.vehicles[2].status.get("revision") == 4:
+                break
+            await asyncio.sleep(0.02)
         async with http.post(s.url + "api/action", json=body) as r:
             assert r.status == 200 and (await r.json())["ok"] is True
         for _ in range(100):
@@ -228,6 +234,7 @@ async def test_actions_are_signed_and_sent_and_bad_ones_send_nothing(tmp_path: P
         for v in s.vehicles:
             ((key, cmd),) = v.commands
             assert (key, cmd.kind, cmd.args["id"]) == (K.cmd("all"), "nfz_add", "crane-2")
+            assert cmd.mission_revision == 4  # bound to the highest revision the fleet flies
         bad = [{"action": "nfz_add", "id": "x", "polygon": [[0, 0], [1, 1]]}, {"action": "rtl", "vehicle": 7}]
         for b in bad:
             async with http.post(s.url + "api/action", json=b) as r:
