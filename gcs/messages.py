@@ -77,8 +77,11 @@ def parse_mission_revision(value: str | int | None, option: str = "--mission-rev
 
 
 def current_revision(statuses: Iterable[Mapping[str, Any]]) -> int | None:
-    """The highest mission revision the vehicles' status replies say they fly (None if none flies one)."""
-    revs = [s.get("revision") for s in statuses]
+    """The highest mission revision the vehicles' status replies say they fly (None if none flies one).
+
+    A vehicle without a mission reports ``mission: null`` (and revision 0): it flies none.
+    """
+    revs = [s.get("revision") for s in statuses if not ("mission" in s and s["mission"] is None)]
     return max((r for r in revs if type(r) is int and r >= 0), default=None)
 
 

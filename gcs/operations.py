@@ -32,6 +32,7 @@ from gcs.status import headline, render_table
 
 POLL_S = 0.25  # between status polls while waiting for an upload to be taken up
 QUERY_S = 1.0  # longest single status query while polling
+BINDING_QUERY_S = 2.0  # longest status query for the mission revision a command binds to (replies take ms)
 CLEAR = "\x1b[H\x1b[2J"
 
 
@@ -236,8 +237,8 @@ async def send_command(config: GcsConfig, kind: str, target: messages.VehicleTar
         alive = await link.presence(None if target == "all" else [target], started + config.timeout_s)
         bound = None if mission_revision == messages.ANY_REVISION else mission_revision
         if mission_revision is None:
-            remaining = config.timeout_s - (time.monotonic() - started)
-            statuses = (await link.statuses(max(QUERY_S, remaining))).statuses
+            remaining = config.timeout_s - (time.monotonic() - started)  # a vehicle that stalls holds the query
+            statuses = (await link.statuses(max(QUERY_S, min(BINDING_QUERY_S, remaining)))).statuses
             bound = messages.current_revision(statuses.values())
             if bound is None:
                 raise GcsFailure(

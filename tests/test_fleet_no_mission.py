@@ -1,8 +1,9 @@
 """A daemon started without a mission: operator commands that need one are refused, and it stays whole.
 
 Real `sitl` + `agentd` processes on 127.0.0.1 and the real `gcs` CLI. A zone
-added before the vehicle has any mission is refused with a reason (zones belong
-to a mission revision), the daemon keeps perceiving, and the mission uploaded
+added before the vehicle has any mission is not sent by the gcs (it binds
+commands to the revision the fleet flies, and none does); sent unbound, it is
+refused by the vehicle with a reason (zones belong to a mission revision); the daemon keeps perceiving, and the mission uploaded
 next is taken and flown.
 """
 
@@ -35,7 +36,10 @@ def test_a_zone_before_any_mission_is_refused_and_the_next_upload_flies(tmp_path
                                    fleet.endpoint(1), "--timeout", "8", *args, "--key", str(tmp_path / "keys" / "gcs.key")],
                                   capture_output=True, text=True, timeout=60)
 
-        r = gcs("nfz", "add", "--id", "early", "--polygon", "300,430 380,430 380,470 300,470")
+        zone = ("nfz", "add", "--id", "early", "--polygon", "300,430 380,430 380,470 300,470")
+        r = gcs(*zone)  # bound to the fleet's current revision by default: there is none, so nothing is sent
+        assert r.returncode == 1 and "said which mission revision it flies" in r.stderr, r.stdout + r.stderr
+        r = gcs(*zone, "--mission-revision", "any")  # sent unbound: the vehicle itself refuses it
         assert r.returncode == 0, r.stdout + r.stderr
         wait_until(lambda: "no mission yet" in fleet.log("agentd-1"), 10, every=0.2)
         assert "command.rejected kind=nfz_add" in fleet.log("agentd-1") and "no mission yet" in fleet.log("agentd-1")

@@ -310,7 +310,7 @@ def test_mission_revision_overrides_the_current_one(key, option, bound):
 
 def test_a_command_is_not_sent_when_no_vehicle_says_which_revision_it_flies(key, capsys):
     async def go(g):
-        g.vehicle(1, key[1], status=lambda v: {"vehicle": 1, "revision": None})  # alive, no mission yet
+        g.vehicle(1, key[1], status=lambda v: {"vehicle": 1, "mission": None, "revision": 0})  # no mission yet
         return await g.gcs("--timeout", "0.5", "rtl", "--key", str(key[0]))
 
     g, (rc, _) = on_ground(go)

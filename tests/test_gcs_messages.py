@@ -89,3 +89,4 @@ def test_the_current_revision_is_the_highest_any_vehicle_flies():
     assert messages.current_revision([{"revision": 5}, {"revision": 7}, {"revision": None}, {}]) == 7
     assert messages.current_revision([{"revision": None}, {"revision": True}, {"revision": "9"}, {}]) is None
     assert messages.current_revision([]) is None
+    assert messages.current_revision([{"mission": None, "revision": 0}, {"mission": "m", "revision": 2}]) == 2

@@ -171,7 +171,7 @@ class Inbound:
             return None
         return verified
 
-    def _accept(self: "Agent", verified: Verified) -> None:
+    def _record(self: "Agent", verified: Verified) -> None:
         """Record a message that passed every check in the replay guard, and keep the guard on disk."""
         self.verifier.accept(verified)
         self.store.save_replay_guard(self.verifier.export_guard())
@@ -191,7 +191,7 @@ class Inbound:
         except MissionError as e:
             self._refuse("mission", f"revision-{msg.revision}", "invalid", e)
             return
-        self._accept(verified)
+        self._record(verified)
         self._mission_envelope = payload
         self._mission_issued_at = msg.issued_at
         self.store.save_mission(msg.revision, msg.mission, envelope=payload)
@@ -215,7 +215,7 @@ class Inbound:
                 self._check_zone_command(msg.kind, msg.args)
         except MissionError as e:
             return self._refuse("command", msg.kind, "invalid", e)
-        self._accept(verified)  # only now: every check passed
+        self._record(verified)  # only now: every check passed
         if msg.kind in CONSTRAINT_KINDS:
             self._take_constraint(msg, bytes(payload), verified.digest, source="gcs")
         else:
