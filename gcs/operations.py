@@ -247,9 +247,10 @@ async def send_command(config: GcsConfig, kind: str, target: messages.VehicleTar
                     "--mission-revision REV (or 'any' for whichever each vehicle flies)")
             addressed = statuses if target == "all" else {v: s for v, s in statuses.items() if v == target}
             for vid, status in sorted(addressed.items()):
-                if status.get("revision") != bound:
-                    print(f"gcs: warning: vehicle {vid} flies mission revision {status.get('revision')}, not {bound}: "
-                          "it will refuse this command until it catches up", file=sys.stderr)
+                theirs = messages.current_revision([status])
+                if theirs != bound:
+                    print(f"gcs: warning: vehicle {vid} flies mission revision {'none' if theirs is None else theirs}, "
+                          f"not {bound}: it will refuse this command until it catches up", file=sys.stderr)
         now = time.time() if now is None else now
         cmd = messages.command(kind, target, args, now, config.fleet, bound)
         payload, kid = _signed_with(cmd, key, f"{kind} command")
