@@ -108,8 +108,15 @@ def test_each_vehicle_flies_its_own_altitude_layer(links: tuple[Netns, Fleet]) -
 def test_status_shows_the_link_figures_of_every_peer(links: tuple[Netns, Fleet]) -> None:
     net, fleet = links
     net.set_links(delay_ms=20, among=VEHICLES)
+
+    def delayed(st: dict[int, dict]) -> bool:  # the figures are over each peer's last 200 samples: wait for them
+        return set(st) == set(VEHICLES) and all((l.get("delay_ms_p50") or 0) >= 19.0 for s in st.values()
+                                                  for l in s["links"].values())
+
+    deadline = time.monotonic() + 45
     time.sleep(8)  # a few dozen states each way
-    st = statuses(fleet)
+    while not delayed(st := statuses(fleet)) and time.monotonic() < deadline:
+        time.sleep(2)
     assert set(st) == set(VEHICLES), sorted(st)
     for vid, s in st.items():
         links_ = s["links"]
