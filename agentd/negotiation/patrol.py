@@ -27,6 +27,16 @@ Commitments never wait for a complete round: a stalled link delays what a
 vehicle knows of its peers, not its own schedule. Two vehicles can claim one
 target only if their plans disagree (different members or starts) and they do
 not hear each other; the first proposal that gets through resolves it.
+
+What a lossy, slow or cut link adds (docs/MODEL.md, "Guarantees and bounds"):
+a peer's claim that nothing beat stays its held commitment even if its next
+proposal never comes (``_settle_claims``); a peer back in sight is heard before
+anything new is taken (``_unheard_rejoiner``, at most ``REJOIN_WAIT_EPOCHS``);
+two vehicles that both hold one target (each half of a healed cut took it) leave
+it to the one completing first (``_held_first_by``); plans ignore observations
+younger than ``lag`` steps, and every proposal carries a digest of its plan's
+inputs so that peers flying different plans notice and plan again together
+(``_note_digests``).
 """
 
 from __future__ import annotations
@@ -119,7 +129,6 @@ class PatrolNegotiator:
         self._obs: list[int] = []  # each target's last observation as seen at the last epoch
         self._obs_before: list[int] = []  # ... and the one before it
         self.plan_digest: int | None = None  # digest of the inputs of the plan I fly (or am building)
-        self._peer_digests: dict[int, tuple[int, int | None]] = {}  # (epoch, digest) of each peer's last proposal
         self._disagree_from: int | None = None  # first epoch of the current run of epochs with a disagreeing peer
         self._forced_at = -DISAGREE_REPLAN_EPOCHS
         self.disagreements = 0  # epochs in which a peer heard announced another plan
