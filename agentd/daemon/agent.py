@@ -19,6 +19,7 @@ import asyncio
 import logging
 import math
 import random
+import time
 from typing import Any, Awaitable, Callable
 
 from agentd import wire
@@ -395,7 +396,11 @@ class Agent(Inbound, Catchup):
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
-            gone=self.gone_peers())
+            gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s))
+
+    def _epoch_began_at(self, epoch: int, epoch_s: float) -> float:
+        """``time.monotonic()`` when ``epoch`` began on the shared clock (for the epoch trace only)."""
+        return time.monotonic() - (self.clock.now() - epoch * epoch_s) / self.clock.speedup
 
     def patrolling_peers(self) -> frozenset[int]:
         """Live peers still on the job: not seen returning home or landing (those leave the patrol's members)."""
@@ -547,6 +552,7 @@ class Agent(Inbound, Catchup):
             "stalled": self.driver.stalled,
             "no_commitment_epochs": self.driver.no_commitment_epochs,
             "negotiation_ms_samples": self.driver.epoch_ms[-200:],
+            "epoch_trace": self.driver.trace.snapshot(),
         }
 
     def _on_status_query(self, key: str, payload: bytes | None) -> bytes:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from agentd import wire
@@ -65,6 +66,8 @@ class Inbound:
         return True
 
     def _on_proposal(self: "Agent", key: str, payload: bytes) -> None:
+        handed = time.monotonic()  # the epoch trace's times (NegotiationDriver.trace); nothing decides on them
+        received = getattr(self.transport, "received_at", None)
         msg = self._decoded(payload, wire.Proposal, "proposal", self._key_vehicle(key))
         if msg is None or msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
             return
@@ -81,7 +84,9 @@ class Inbound:
         core = from_wire(msg, self.beliefs.problem, self.beliefs.mission)
         if core is None:
             return self._drop("proposal", f"vehicle {msg.vehicle} names unknown targets", plausibility.UNKNOWN_TARGET)
-        self.inbox.put(core)
+        # the peer's publication in our monotonic time: its sent_at is on the shared clock
+        sent = time.monotonic() - (self.clock.now() - msg.sent_at) / self.clock.speedup
+        self.inbox.put(core, sent=sent, received=received, handed=handed)
         self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
 
     def _key_vehicle(self: "Agent", key: str) -> int:

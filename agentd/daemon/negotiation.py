@@ -15,6 +15,8 @@ import asyncio
 import logging
 import math
 import time
+from collections import deque
+from dataclasses import dataclass
 from typing import Awaitable, Callable
 
 from agentd.daemon.library import Library, run_planner
@@ -53,6 +55,21 @@ def from_wire(m: wire.Proposal, problem: Problem, mission: Mission) -> Proposal 
                     itinerary=Itinerary(vehicle=m.vehicle, visits=tuple(visits), committed=committed, utility=m.utility))
 
 
+@dataclass(frozen=True)
+class Arrival:
+    """When one peer proposal went through each stage, in this process's ``time.monotonic()`` seconds.
+
+    ``sent``: the peer's publication (its ``sent_at`` on the shared clock, converted); ``received``: Zenoh's
+    thread had the sample; ``handed``: our handler ran on the loop; ``put``: it was in the inbox. ``None`` where
+    the transport cannot tell (the in-memory one).
+    """
+
+    sent: float | None
+    received: float | None
+    handed: float | None
+    put: float
+
+
 class Inbox:
     """Proposals heard from peers, by (epoch, round), with a wake-up for waiters."""
 
@@ -60,11 +77,16 @@ class Inbox:
         self._by_round: dict[tuple[int, int], dict[int, Proposal]] = {}
         self._changed = asyncio.Event()
         self.latest: dict[int, Proposal] = {}
+        self.arrivals: dict[tuple[int, int], dict[int, Arrival]] = {}  # the first copy of each, for the epoch trace
 
-    def put(self, p: Proposal) -> None:
+    def put(self, p: Proposal, *, sent: float | None = None, received: float | None = None,
+            handed: float | None = None) -> None:
+        """File a peer's proposal; the optional times (``time.monotonic()``) only feed the epoch trace."""
         self._by_round.setdefault((p.epoch, p.round), {})[p.vehicle] = p
         self.latest[p.vehicle] = p
         self._changed.set()
+        self.arrivals.setdefault((p.epoch, p.round), {}).setdefault(
+            p.vehicle, Arrival(sent=sent, received=received, handed=handed, put=time.monotonic()))
 
     def take(self, epoch: int, rnd: int) -> list[Proposal]:
         return list(self._by_round.get((epoch, rnd), {}).values())
@@ -72,6 +94,8 @@ class Inbox:
     def forget_before(self, epoch: int) -> None:
         for key in [k for k in self._by_round if k[0] < epoch]:
             del self._by_round[key]
+        for key in [k for k in self.arrivals if k[0] < epoch]:
+            del self.arrivals[key]
 
     async def wait_round(self, epoch: int, rnd: int, expected: frozenset[int], until: float) -> list[Proposal]:
         """Wait (loop time ``until`` at most) for every expected peer's proposal of (epoch, round)."""
@@ -86,6 +110,54 @@ class Inbox:
                     await self._changed.wait()
             except TimeoutError:
                 pass
+
+
+TRACE_EPOCHS = 200  # epochs kept in the driver's trace (the status reply's ``epoch_trace``)
+TRACE_FIELDS = ("epoch", "peers", "heard", "tick_lag_ms", "begin_ms", "publish_ms", "wait_ms", "skew_ms",
+                "last_flight_ms", "handoff_ms", "handoff_max_ms", "handler_ms", "wake_ms", "decide_ms", "epoch_ms",
+                "exchange_ms")
+
+
+class EpochTrace:
+    """Where each epoch's negotiation time went, phase by phase (the last :data:`TRACE_EPOCHS` epochs).
+
+    Observation only: the driver stamps ``time.monotonic()`` around what it does anyway, the inbox keeps each
+    proposal's :class:`Arrival`. One row per epoch, the columns of :data:`TRACE_FIELDS` (ms; ``None`` where
+    unknown); for a multi-round negotiator (DSA) the per-round phases are summed, the per-message ones
+    (flight, hand-off, handler, skew) are the last round's:
+
+    - ``tick_lag_ms``: the epoch's start on the shared clock -> ``negotiate`` began (epoch timer wake-up,
+      perception queue, belief revision, scheduler; this lag differs between processes: it is the skew's source);
+    - ``begin_ms``: began -> own proposal handed to the transport (plan install, ``Negotiator.begin``);
+    - ``publish_ms``: the publish call (wire conversion, msgpack encode, Zenoh put);
+    - ``wait_ms``: own publication done -> the wait for the peers returned;
+    - ``skew_ms``: the last peer's publication - our own (> 0: we waited for a peer that had not yet sent);
+    - ``last_flight_ms``: the proposal that arrived last: its publication -> Zenoh's thread had it;
+    - ``handoff_ms`` / ``handoff_max_ms``: Zenoh's thread -> our handler on the loop (that proposal / the worst);
+    - ``handler_ms``: handler start -> in the inbox (decode, validation, conversion);
+    - ``wake_ms``: the last expected proposal in the inbox -> the waiting negotiation resumed;
+    - ``decide_ms``: resumed -> outcome (``Negotiator.on_proposals`` and what follows);
+    - ``epoch_ms``: began -> outcome (the ``negotiation_ms`` samples);
+    - ``exchange_ms``: ``epoch_ms`` minus the time spent waiting for peers that had not yet published
+      (``max(0, skew_ms)`` per round): the negotiation's own latency, free of the epoch timers' skew across
+      processes. A round that timed out keeps its whole wait in it.
+    """
+
+    def __init__(self, size: int = TRACE_EPOCHS) -> None:
+        self.rows: deque[tuple[float | int | None, ...]] = deque(maxlen=size)
+
+    def record(self, row: dict[str, float | int | None]) -> None:
+        self.rows.append(tuple(row.get(f) for f in TRACE_FIELDS))
+
+    def snapshot(self, last: int | None = None) -> dict[str, object]:
+        """Plain data for the status reply: ``{"fields": [...], "epochs": [[...], ...]}``, ms rounded to 1 us."""
+        rows = list(self.rows)[-last:] if last else list(self.rows)
+        return {"fields": list(TRACE_FIELDS),
+                "epochs": [[round(v, 3) if isinstance(v, float) else v for v in r] for r in rows]}
+
+
+def _ms(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else (b - a) * 1000.0
 
 
 STALL_EPOCHS = 5  # a free vehicle without a new commitment for this many epochs is flagged as stalled
@@ -112,6 +184,7 @@ class NegotiationDriver:
         self.plan_ms: list[float] = []  # wall time of each patrol plan build
         self.last_round_ms: list[float] = []
         self.epoch_ms: list[float] = []  # wall time of each complete negotiation (all rounds), last 1000
+        self.trace = EpochTrace()  # where each epoch's time went (status ``epoch_trace``)
 
     def _watch_stall(self, situation: VehicleSituation, outcome: Outcome, epoch: int) -> None:
         """Count epochs a free vehicle goes without a new commitment it was not waiting for; flag a stall."""
@@ -158,14 +231,43 @@ class NegotiationDriver:
 
             self._building = asyncio.get_running_loop().run_in_executor(None, work)
 
+    def _trace_round(self, row: dict[str, float | int | None], sums: dict[str, float], epoch: int, rnd: int,
+                     alive: frozenset[int], heard: set[int], t_send: float, t_pub: float, t_woke: float) -> float | None:
+        """Fill ``row`` with one exchange's phases; return its skew (s; last peer publication - ours), if known."""
+        arrivals = {v: a for v, a in self.inbox.arrivals.get((epoch, rnd), {}).items() if v in alive}
+        sums["publish_ms"] += (t_pub - t_send) * 1000.0
+        sums["wait_ms"] += (t_woke - t_pub) * 1000.0
+        row["heard"] = len(heard & alive)
+        if not arrivals:
+            return None
+        last = max(arrivals.values(), key=lambda a: a.put)
+        if alive <= heard:
+            sums["wake_ms"] += (t_woke - max(t_pub, last.put)) * 1000.0
+        sent = [a.sent for a in arrivals.values() if a.sent is not None]
+        skew = max(sent) - t_send if sent else None
+        handoffs = [a.handed - a.received for a in arrivals.values() if a.handed is not None and a.received is not None]
+        row.update(skew_ms=None if skew is None else skew * 1000.0, last_flight_ms=_ms(last.sent, last.received),
+                   handoff_ms=_ms(last.received, last.handed), handler_ms=_ms(last.handed, last.put),
+                   handoff_max_ms=max(handoffs) * 1000.0 if handoffs else None)
+        return skew
+
     async def negotiate(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
                         deadline: float, valid: Callable[[Itinerary], bool],
                         peers: dict[int, VehicleSituation] | None = None,
-                        gone: frozenset[int] = frozenset()) -> Outcome:
-        """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``."""
+                        gone: frozenset[int] = frozenset(), scheduled_at: float | None = None) -> Outcome:
+        """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``.
+
+        ``scheduled_at`` (``time.monotonic()``) is when the epoch began on the shared clock; it only feeds the trace.
+        """
         loop = asyncio.get_running_loop()
         began = loop.time()
+        t_began = time.monotonic()
+        row: dict[str, float | int | None] = {"epoch": epoch, "peers": len(alive), "tick_lag_ms": _ms(scheduled_at, t_began)}
+        sums = {"publish_ms": 0.0, "wait_ms": 0.0, "wake_ms": 0.0}
+        skew_total = 0.0
+        t_first_send: float | None = None
+        t_decide: float | None = None
         self.counters["epochs"] += 1
         self.inbox.forget_before(epoch - 1)
         self._patrol_plans(problem)
@@ -179,16 +281,23 @@ class NegotiationDriver:
         while True:
             if isinstance(action, Send):
                 started = loop.time()
+                t_send = time.monotonic()
+                t_first_send = t_send if t_first_send is None else t_first_send
                 await self.publish(action.proposal)
+                t_pub = time.monotonic()
                 left = exchanges - action.proposal.round + 1
                 until = min(started + self.round_timeout, started + max(0.0, deadline - started) / max(1, left))
                 got = await self.inbox.wait_round(epoch, action.proposal.round, alive, until)
+                t_woke = time.monotonic()
                 heard = {p.vehicle for p in got if p.epoch == epoch and p.round == action.proposal.round}
                 self.counters["rounds"] += 1
                 if not alive <= heard:
                     self.counters["rounds_timed_out"] += 1
                 self.last_round_ms.append((loop.time() - started) * 1000.0)
                 del self.last_round_ms[:-200]
+                skew = self._trace_round(row, sums, epoch, action.proposal.round, alive, heard, t_send, t_pub, t_woke)
+                skew_total += max(0.0, skew) * 1000.0 if skew is not None and alive <= heard else 0.0
+                t_decide = time.monotonic()
                 action = self.negotiator.on_proposals(got, alive=alive)
             elif isinstance(action, Plan):
                 rounds_left = exchanges - self.negotiator.round + 1
@@ -210,6 +319,12 @@ class NegotiationDriver:
                 self.counters["yields"] += action.outcome.collisions if self.negotiator.kind == "patrol" else 0
                 self.epoch_ms.append((loop.time() - began) * 1000.0)
                 del self.epoch_ms[:-1000]
+                t_done = time.monotonic()
+                epoch_ms = (t_done - t_began) * 1000.0
+                row.update(sums, begin_ms=_ms(t_began, t_first_send), epoch_ms=epoch_ms,
+                           decide_ms=_ms(t_decide, t_done) if t_first_send is not None else None,
+                           exchange_ms=epoch_ms - skew_total)
+                self.trace.record(row)
                 return action.outcome
 
 

@@ -37,6 +37,7 @@ import json
 import logging
 import os
 import threading
+import time
 from pathlib import Path
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -113,6 +114,9 @@ class ZenohTransport:
         self._lock = threading.Lock()  # guards _pending between Zenoh threads and the loop
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._decls: list[Declaration] = []
+        # time.monotonic() at which Zenoh's thread received the sample a subscriber handler is running for (None
+        # outside a handler): lets the daemon trace the thread -> loop hand-off without a new handler signature
+        self.received_at: float | None = None
 
     @classmethod
     async def open(cls, config: zenoh.Config | None = None, **config_args: Any) -> ZenohTransport:
@@ -180,14 +184,18 @@ class ZenohTransport:
         check_keyexpr(keyexpr)
         decl: Declaration
 
-        def deliver(key: str, payload: bytes) -> None:
+        def deliver(key: str, payload: bytes, received: float) -> None:
             if not decl.closed:
                 self.counters["delivered"] += 1
-                run_handler(self.counters, "subscriber", key, handler, key, payload)
+                self.received_at = received
+                try:
+                    run_handler(self.counters, "subscriber", key, handler, key, payload)
+                finally:
+                    self.received_at = None
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
             if sample.kind == zenoh.SampleKind.PUT:
-                self._post(deliver, str(sample.key_expr), sample.payload.to_bytes())
+                self._post(deliver, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic())
 
         sub = self._zcall(lambda: self.session.declare_subscriber(keyexpr, zenoh.handlers.Callback(on_sample)))
         decl = self._declared("subscriber", keyexpr, sub)
