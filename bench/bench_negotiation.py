@@ -66,7 +66,7 @@ sys.path.insert(0, str(ROOT))
 from agentd.daemon.negotiation import TRACE_FIELDS  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
-PHASES = ("tick_lag_ms", "begin_ms", "publish_ms", "skew_ms", "last_flight_ms", "handoff_ms", "handoff_max_ms",
+PHASES = ("tick_lag_ms", "timer_ms", "begin_ms", "publish_ms", "skew_ms", "last_flight_ms", "handoff_ms", "handoff_max_ms",
           "handler_ms", "wake_ms", "decide_ms", "wait_ms", "epoch_ms", "exchange_ms")
 PING_KEY, PONG_KEY = "bench/pingpong/ping", "bench/pingpong/pong"
 
@@ -181,7 +181,52 @@ def ping_pong(kind: str, count: int, size: int, gap: float = 0.002) -> dict[str,
     return {"kind": kind, "payload_bytes": size, "gap_s": gap, "round_trip": summary(rtt)}
 
 
+def child_put_under_busy_thread(switch_ms: float, count: int, size: int) -> None:
+    """Time ``Publisher.put`` (remote and local subscriber, as agentd's proposals have) while another Python thread
+    computes, as a patrol plan build or an anytime planning call does: put releases the GIL and must win it back."""
+    import zenoh
+    from sitl.fleet import free_port_base
+
+    sys.setswitchinterval(switch_ms / 1000.0)
+    base = free_port_base(2)
+    a, b = zenoh.open(_config(base, None)), zenoh.open(_config(base + 1, base))
+    body = b"x" * size
+    pub = a.declare_publisher("bench/put/1/p", express=True)
+    a.declare_subscriber("bench/put/*/p", lambda s: None)
+    b.declare_subscriber("bench/put/*/p", lambda s: None)
+    time.sleep(1.0)
+    stop = threading.Event()
+
+    def busy() -> None:
+        while not stop.is_set():
+            sum(range(1000))
+
+    worker = threading.Thread(target=busy, daemon=True)
+    worker.start()
+    took = []
+    for _ in range(count):
+        t0 = time.perf_counter()
+        pub.put(body)
+        took.append((time.perf_counter() - t0) * 1e3)
+        time.sleep(0.002)
+    stop.set()
+    worker.join()
+    print(json.dumps(took))
+    a.close()
+    b.close()
+
+
+def put_under_busy_thread(switch_ms: float, count: int, size: int) -> dict[str, Any]:
+    r = subprocess.run([sys.executable, __file__, "--child", "put", str(switch_ms), str(count), str(size)],
+                       capture_output=True, text=True, timeout=60)
+    took = json.loads(r.stdout.strip().splitlines()[-1]) if r.returncode == 0 else []
+    return {"gil_switch_ms": switch_ms, "put": summary(took)}
+
+
 def run_child(args: list[str]) -> None:
+    if args[0] == "put":
+        child_put_under_busy_thread(float(args[1]), int(args[2]), int(args[3]))
+        return
     kind, role, port, peer, count, size, gap = args
     peer_port = None if peer == "-" else int(peer)
     if kind == "raw":
@@ -218,13 +263,14 @@ def status_of(fleet, timeout: float = 3.0) -> dict[int, dict]:
     return asyncio.run(query_status(fleet, timeout=timeout))
 
 
-def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int, size: int) -> dict[str, Any]:
+def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int, size: int,
+        agentd_args: tuple[str, ...] = (), tag: str = "") -> dict[str, Any]:
     from sitl.fleet import Fleet
 
-    fleet = Fleet(mission=mission_for(n, workdir), workdir=workdir / f"fleet-{n}", vehicles=list(range(1, n + 1)),
-                  speedup=speedup)
+    fleet = Fleet(mission=mission_for(n, workdir), workdir=workdir / f"fleet-{n}{tag}", vehicles=list(range(1, n + 1)),
+                  speedup=speedup, common_agentd_args=list(agentd_args))
     t0 = time.monotonic()
-    out: dict[str, Any] = {"daemons": n, "speedup": speedup, "seconds": seconds}
+    out: dict[str, Any] = {"daemons": n, "speedup": speedup, "seconds": seconds, "agentd_args": list(agentd_args)}
     with fleet:
         meshed_epoch = None
         while time.monotonic() - t0 < 90 + 4 * n:
@@ -275,11 +321,23 @@ def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int
 
 # ------------------------------------------------------------------ the report
 
+def add_ratios(res: dict[str, Any]) -> None:
+    """exchange p99 / (exchanges x raw round-trip p99) and epoch p99 / raw p99, when both were measured."""
+    raw = res.get("raw_idle", {}).get("round_trip", {})
+    if "phases" not in res or not res["phases"]["exchange_ms"].get("n") or not raw.get("n"):
+        return
+    exchanges = 1 if res["negotiator"] == ["patrol"] else None  # DSA: N_neg + 1, not read from the status
+    res["exchanges_per_epoch"] = exchanges
+    res["ratio_exchange_p99_over_raw_p99"] = round(res["phases"]["exchange_ms"]["p99_ms"] / ((exchanges or 1) * raw["p99_ms"]), 2)
+    res["ratio_epoch_p99_over_raw_p99"] = round(res["phases"]["epoch_ms"]["p99_ms"] / raw["p99_ms"], 2)
+
+
 def print_size(res: dict[str, Any]) -> None:
     if "error" in res:
         print(f"{res['daemons']} daemons: {res['error']}")
         return
-    print(f"\n{res['daemons']} daemons (speedup {res['speedup']:g}, negotiator {','.join(res['negotiator'])}): "
+    extra = f", agentd {' '.join(res['agentd_args'])}" if res.get("agentd_args") else ""
+    print(f"\n{res['daemons']} daemons{extra} (speedup {res['speedup']:g}, negotiator {','.join(res['negotiator'])}): "
           f"{res['epochs_counted']} epochs, rounds timed out {res['rounds_timed_out_in_window']}, "
           f"epochs planned without every peer {res['peers_short']}")
     print(f"  {'phase':16s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s} {'mean':>8s}  (ms)")
@@ -294,8 +352,9 @@ def print_size(res: dict[str, Any]) -> None:
     if res.get("raw_under_fleet_load"):
         lr = res["raw_under_fleet_load"]["round_trip"]
         print(f"  raw Zenoh ping-pong while the fleet flies: p50 {lr['p50_ms']:.3f} ms p99 {lr['p99_ms']:.3f} ms")
-    print(f"  exchange p99 / (exchanges x raw p99) = {res['ratio_exchange_p99_over_raw_p99']:.2f}; "
-          f"epoch p99 / raw p99 = {res['ratio_epoch_p99_over_raw_p99']:.2f}")
+    if "ratio_exchange_p99_over_raw_p99" in res:
+        print(f"  exchange p99 / (exchanges x raw p99) = {res['ratio_exchange_p99_over_raw_p99']:.2f}; "
+              f"epoch p99 / raw p99 = {res['ratio_epoch_p99_over_raw_p99']:.2f}")
 
 
 def plot(results: dict[str, Any], path: Path) -> None:
@@ -339,6 +398,8 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=25.0, help="measured flight per size (after the fleet meshed)")
     p.add_argument("--speedup", type=float, default=5.0, help="clock speedup (epoch 2 s of mission time)")
     p.add_argument("--speedup-16", type=float, default=2.0, help="speedup for fleets above 8 (2 cores: lighter)")
+    p.add_argument("--no-ab", dest="ab", action="store_false",
+                   help="skip the 4-daemon run with Python's default GIL switch interval (the before-fix figure)")
     p.add_argument("--pings", type=int, default=1000, help="round trips per ping-pong")
     p.add_argument("--json", type=Path, default=RESULTS / "negotiation.json")
     p.add_argument("--png", type=Path, default=RESULTS / "negotiation_fleet_size.png")
@@ -358,6 +419,13 @@ def main() -> int:
                          "raw_p99_ms": [0.2, 0.3]},
         "sizes": {}}
     t_all = time.monotonic()
+    if args.ab:
+        print("Publisher.put while another Python thread computes, Python's GIL switch interval (5 ms) and "
+              "agentd's (0.5 ms) ...", flush=True)
+        report["put_under_busy_thread"] = [put_under_busy_thread(ms, 300, size) for ms in (5.0, 0.5)]
+        for r in report["put_under_busy_thread"]:
+            print(f"  switch interval {r['gil_switch_ms']:g} ms: put p50 {r['put'].get('p50_ms', float('nan')):.3f} ms "
+                  f"p99 {r['put'].get('p99_ms', float('nan')):.3f} ms")
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             print(f"[{n} daemons] raw Zenoh ping-pong, {args.pings} round trips of {size} B ...", flush=True)
@@ -368,15 +436,17 @@ def main() -> int:
             print(f"[{n} daemons] starting {n} sitl + {n} agentd (speedup {speedup:g}) ...", flush=True)
             res = fly(n, args.seconds, speedup, Path(tmp), args.pings // 2, size)
             res["raw_idle"], res["transport_idle"] = raw, via
-            if "phases" in res and res["phases"]["exchange_ms"].get("n") and raw["round_trip"].get("n"):
-                exchanges = 1 if res["negotiator"] == ["patrol"] else None
-                rp99 = raw["round_trip"]["p99_ms"]
-                res["exchanges_per_epoch"] = exchanges
-                res["ratio_exchange_p99_over_raw_p99"] = round(
-                    res["phases"]["exchange_ms"]["p99_ms"] / ((exchanges or 1) * rp99), 2)
-                res["ratio_epoch_p99_over_raw_p99"] = round(res["phases"]["epoch_ms"]["p99_ms"] / rp99, 2)
+            add_ratios(res)
             report["sizes"][str(n)] = res
             print_size(res)
+            if n == 4 and args.ab:
+                print(f"[4 daemons, before] the same fleet with Python's default GIL switch interval (5 ms) ...",
+                      flush=True)
+                before = fly(4, args.seconds, speedup, Path(tmp), 0, size, ("--gil-switch-ms", "5"), "-gil5")
+                before["raw_idle"], before["transport_idle"] = raw, via
+                add_ratios(before)
+                report["before_fix"] = {"4": before}
+                print_size(before)
     report["wall_s"] = round(time.monotonic() - t_all, 1)
     four = report["sizes"].get("4", {})
     if "phases" in four:  # the summary table's figures (bench/summary.py)

@@ -16,7 +16,18 @@ RESULTS = Path(__file__).resolve().parent / "results"
 # (figure, issue's number, its unit's target, JSON file, how to read ours from it)
 Row = tuple[str, float | None, str, str, Callable[[dict[str, Any]], float]]
 ROWS: list[Row] = [
-    ("epoch across 4 agentd, p99 (ms)", 29.6, "<= 5", "transport.json", lambda d: d["dsa_epoch"]["epoch"]["p99_ms"]),
+    ("epoch across 4 agentd, exchange p99 (ms)", 29.6, "<= 5", "negotiation.json",
+     lambda d: d["headline"]["exchange_p99_ms_4"]),
+    ("  the same, p50 (ms)", 16.1, "-", "negotiation.json", lambda d: d["headline"]["exchange_p50_ms_4"]),
+    ("  with the epoch timers' skew wait, p99 (ms)", 29.6, "-", "negotiation.json",
+     lambda d: d["headline"]["epoch_p99_ms_4"]),
+    ("  raw Zenoh round trip, same run, p99 (ms)", 0.3, "-", "negotiation.json", lambda d: d["headline"]["raw_p99_ms_4"]),
+    ("  exchange p99 / (exchanges x raw p99)", None, "<= 3", "negotiation.json", lambda d: d["headline"]["ratio_4"]),
+    ("epoch across 16 agentd, exchange p99 (ms)", None, "<= 15", "negotiation.json",
+     lambda d: d["headline"]["exchange_p99_ms_16"]),
+    ("  rounds timed out, 16 agentd", None, "0", "negotiation.json", lambda d: d["headline"]["timed_out_16"]),
+    ("emulated DSA epoch, 4 processes, p99 (ms)", 29.6, "<= 5", "transport.json",
+     lambda d: d["dsa_epoch"]["epoch"]["p99_ms"]),
     ("150-run paper-5.3, both planners, 2 workers (s)", 67.0, "<= 20", "experiment.json",
      lambda d: d["timings"]["planners"]["wall_s"]),
     ("planning call, 20 candidates, p99 (ms)", 3.0, "<= 1", "planner.json",

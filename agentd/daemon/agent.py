@@ -396,7 +396,8 @@ class Agent(Inbound, Catchup):
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
-            gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s))
+            gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s),
+            dequeued_at=reaction.started)
 
     def _epoch_began_at(self, epoch: int, epoch_s: float) -> float:
         """``time.monotonic()`` when ``epoch`` began on the shared clock (for the epoch trace only)."""

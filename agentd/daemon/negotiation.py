@@ -113,7 +113,7 @@ class Inbox:
 
 
 TRACE_EPOCHS = 200  # epochs kept in the driver's trace (the status reply's ``epoch_trace``)
-TRACE_FIELDS = ("epoch", "peers", "heard", "tick_lag_ms", "begin_ms", "publish_ms", "wait_ms", "skew_ms",
+TRACE_FIELDS = ("epoch", "peers", "heard", "tick_lag_ms", "timer_ms", "begin_ms", "publish_ms", "wait_ms", "skew_ms",
                 "last_flight_ms", "handoff_ms", "handoff_max_ms", "handler_ms", "wake_ms", "decide_ms", "epoch_ms",
                 "exchange_ms")
 
@@ -128,6 +128,8 @@ class EpochTrace:
 
     - ``tick_lag_ms``: the epoch's start on the shared clock -> ``negotiate`` began (epoch timer wake-up,
       perception queue, belief revision, scheduler; this lag differs between processes: it is the skew's source);
+    - ``timer_ms``: the part of ``tick_lag_ms`` until the Reactive loop took the epoch tick off its queue (the
+      epoch timer's wake-up and the queue); the rest is belief revision, the scheduler and the Reactive intention;
     - ``begin_ms``: began -> own proposal handed to the transport (plan install, ``Negotiator.begin``);
     - ``publish_ms``: the publish call (wire conversion, msgpack encode, Zenoh put);
     - ``wait_ms``: own publication done -> the wait for the peers returned;
@@ -255,15 +257,18 @@ class NegotiationDriver:
                         last_obs: list[int], alive: frozenset[int], problem: Problem, goal, library: Library,
                         deadline: float, valid: Callable[[Itinerary], bool],
                         peers: dict[int, VehicleSituation] | None = None,
-                        gone: frozenset[int] = frozenset(), scheduled_at: float | None = None) -> Outcome:
+                        gone: frozenset[int] = frozenset(), scheduled_at: float | None = None,
+                        dequeued_at: float | None = None) -> Outcome:
         """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``.
 
-        ``scheduled_at`` (``time.monotonic()``) is when the epoch began on the shared clock; it only feeds the trace.
+        ``scheduled_at`` (``time.monotonic()``) is when the epoch began on the shared clock, ``dequeued_at`` when its
+        tick left the perception queue; they only feed the trace.
         """
         loop = asyncio.get_running_loop()
         began = loop.time()
         t_began = time.monotonic()
-        row: dict[str, float | int | None] = {"epoch": epoch, "peers": len(alive), "tick_lag_ms": _ms(scheduled_at, t_began)}
+        row: dict[str, float | int | None] = {"epoch": epoch, "peers": len(alive), "tick_lag_ms": _ms(scheduled_at, t_began),
+                                             "timer_ms": _ms(scheduled_at, dequeued_at)}
         sums = {"publish_ms": 0.0, "wait_ms": 0.0, "wake_ms": 0.0}
         skew_total = 0.0
         t_first_send: float | None = None
