@@ -28,9 +28,6 @@ Examples:
 """
 
 
-GIL_SWITCH_MS = 0.5  # see main(): a sample from Zenoh waits at most about this for the GIL
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="agentd", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--id", type=int, required=True, help="vehicle id = the autopilot's MAVLink system id (1..255)")
@@ -65,9 +62,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-expansions", type=int, default=48, help="node budget of one planning call")
     p.add_argument("--seed", type=int, default=0, help="seed of the negotiation's random choices")
     p.add_argument("--planner-slowdown", type=float, default=0.0, help=argparse.SUPPRESS)
-    p.add_argument("--gil-switch-ms", type=float, default=GIL_SWITCH_MS,
-                   help=f"Python's GIL switch interval, ms (default {GIL_SWITCH_MS:g}; Python's own is 5): how long "
-                        "a Zenoh thread with a sample may wait for the GIL while the event loop runs")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.add_argument("--log-format", default="text", choices=("text", "json"), help="text lines or one JSON object per line")
     return p
@@ -105,12 +99,6 @@ def setup_logging(level: str, fmt: str, vehicle: int) -> None:
 def main(argv: list[str]) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not 0 < args.gil_switch_ms <= 1000:
-        parser.error(f"--gil-switch-ms must be in (0, 1000], got {args.gil_switch_ms:g}")
-    # Zenoh calls our callbacks on its own threads, and a callback needs the GIL before it can even copy the
-    # sample out. While the loop thread runs Python (an epoch's work) such a thread waits for the holder to be
-    # forced off: Python's default 5 ms. That was the bulk of a proposal's measured flight (issue 11).
-    sys.setswitchinterval(args.gil_switch_ms / 1000.0)
     from agentd.daemon.config import DaemonConfig
     from agentd.model.template import load_mission
 
