@@ -181,52 +181,7 @@ def ping_pong(kind: str, count: int, size: int, gap: float = 0.002) -> dict[str,
     return {"kind": kind, "payload_bytes": size, "gap_s": gap, "round_trip": summary(rtt)}
 
 
-def child_put_under_busy_thread(switch_ms: float, count: int, size: int) -> None:
-    """Time ``Publisher.put`` (remote and local subscriber, as agentd's proposals have) while another Python thread
-    computes, as a patrol plan build or an anytime planning call does: put releases the GIL and must win it back."""
-    import zenoh
-    from sitl.fleet import free_port_base
-
-    sys.setswitchinterval(switch_ms / 1000.0)
-    base = free_port_base(2)
-    a, b = zenoh.open(_config(base, None)), zenoh.open(_config(base + 1, base))
-    body = b"x" * size
-    pub = a.declare_publisher("bench/put/1/p", express=True)
-    a.declare_subscriber("bench/put/*/p", lambda s: None)
-    b.declare_subscriber("bench/put/*/p", lambda s: None)
-    time.sleep(1.0)
-    stop = threading.Event()
-
-    def busy() -> None:
-        while not stop.is_set():
-            sum(range(1000))
-
-    worker = threading.Thread(target=busy, daemon=True)
-    worker.start()
-    took = []
-    for _ in range(count):
-        t0 = time.perf_counter()
-        pub.put(body)
-        took.append((time.perf_counter() - t0) * 1e3)
-        time.sleep(0.002)
-    stop.set()
-    worker.join()
-    print(json.dumps(took))
-    a.close()
-    b.close()
-
-
-def put_under_busy_thread(switch_ms: float, count: int, size: int) -> dict[str, Any]:
-    r = subprocess.run([sys.executable, __file__, "--child", "put", str(switch_ms), str(count), str(size)],
-                       capture_output=True, text=True, timeout=60)
-    took = json.loads(r.stdout.strip().splitlines()[-1]) if r.returncode == 0 else []
-    return {"gil_switch_ms": switch_ms, "put": summary(took)}
-
-
 def run_child(args: list[str]) -> None:
-    if args[0] == "put":
-        child_put_under_busy_thread(float(args[1]), int(args[2]), int(args[3]))
-        return
     kind, role, port, peer, count, size, gap = args
     peer_port = None if peer == "-" else int(peer)
     if kind == "raw":
@@ -398,8 +353,6 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=25.0, help="measured flight per size (after the fleet meshed)")
     p.add_argument("--speedup", type=float, default=5.0, help="clock speedup (epoch 2 s of mission time)")
     p.add_argument("--speedup-16", type=float, default=2.0, help="speedup for fleets above 8 (2 cores: lighter)")
-    p.add_argument("--no-ab", dest="ab", action="store_false",
-                   help="skip the 4-daemon run with Python's default GIL switch interval (the before-fix figure)")
     p.add_argument("--pings", type=int, default=1000, help="round trips per ping-pong")
     p.add_argument("--json", type=Path, default=RESULTS / "negotiation.json")
     p.add_argument("--png", type=Path, default=RESULTS / "negotiation_fleet_size.png")
@@ -419,13 +372,6 @@ def main() -> int:
                          "raw_p99_ms": [0.2, 0.3]},
         "sizes": {}}
     t_all = time.monotonic()
-    if args.ab:
-        print("Publisher.put while another Python thread computes, Python's GIL switch interval (5 ms) and "
-              "agentd's (0.5 ms) ...", flush=True)
-        report["put_under_busy_thread"] = [put_under_busy_thread(ms, 300, size) for ms in (5.0, 0.5)]
-        for r in report["put_under_busy_thread"]:
-            print(f"  switch interval {r['gil_switch_ms']:g} ms: put p50 {r['put'].get('p50_ms', float('nan')):.3f} ms "
-                  f"p99 {r['put'].get('p99_ms', float('nan')):.3f} ms")
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             print(f"[{n} daemons] raw Zenoh ping-pong, {args.pings} round trips of {size} B ...", flush=True)
@@ -439,14 +385,6 @@ def main() -> int:
             add_ratios(res)
             report["sizes"][str(n)] = res
             print_size(res)
-            if n == 4 and args.ab:
-                print(f"[4 daemons, before] the same fleet with Python's default GIL switch interval (5 ms) ...",
-                      flush=True)
-                before = fly(4, args.seconds, speedup, Path(tmp), 0, size, ("--gil-switch-ms", "5"), "-gil5")
-                before["raw_idle"], before["transport_idle"] = raw, via
-                add_ratios(before)
-                report["before_fix"] = {"4": before}
-                print_size(before)
     report["wall_s"] = round(time.monotonic() - t_all, 1)
     four = report["sizes"].get("4", {})
     if "phases" in four:  # the summary table's figures (bench/summary.py)

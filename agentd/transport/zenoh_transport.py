@@ -15,6 +15,10 @@ loop: ``await query(...)`` never blocks the loop either.
 If the loop falls behind, at most ``max_pending`` samples wait for it; the rest
 are dropped and counted (``overflow_dropped``) rather than queued without bound.
 
+While a subscriber handler runs, ``received_at`` holds the ``time.monotonic()``
+at which Zenoh's thread had its sample (``None`` otherwise): the daemon's epoch
+trace reads it to time the thread -> loop hand-off.
+
 Configuration: peer mode, no router, multicast scouting and gossip off unless a
 config file turns them on, and endpoints from the file or from arguments (see
 :func:`make_config` and deploy/zenoh/).
