@@ -24,6 +24,7 @@ import os
 import platform
 import shutil
 import sys
+import re
 import tempfile
 import time
 from dataclasses import dataclass
@@ -79,7 +80,7 @@ def mission_for(n: int, workdir: Path) -> Path:
     return path
 
 
-def run(cond: Condition, *, seconds: float, warmup: float, speedup: float) -> dict[str, Any]:
+def run(cond: Condition, *, seconds: float, warmup: float, speedup: float, keep: bool = False) -> dict[str, Any]:
     """Fly one condition; its summary figures."""
     ids = list(range(1, cond.vehicles + 1))
     work = Path(tempfile.mkdtemp(prefix=f"bench-field-{cond.name}-"))
@@ -101,10 +102,23 @@ def run(cond: Condition, *, seconds: float, warmup: float, speedup: float) -> di
                 window = measure(fleet, seconds, progress=lambda s: print(f"  {cond.name}: {s}", flush=True),
                                  alive=alive)
         out = window.summary(cond.vehicles)
-        out.update(vehicles=cond.vehicles, delay_ms=cond.delay_ms, loss=cond.loss)
+        out.update(vehicles=cond.vehicles, delay_ms=cond.delay_ms, loss=cond.loss,
+                   violations_by_intention=violations_by_intention(work))
         return out
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        if keep:
+            print(f"  {cond.name}: logs and state kept in {work}", flush=True)
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def violations_by_intention(work: Path) -> dict[str, int]:
+    """How many ``timing.assumption_violated`` lines each intention wrote, over every daemon's whole log."""
+    counts: dict[str, int] = {}
+    for log in sorted((work / "logs").glob("agentd-*.log")):
+        for name in re.findall(r"timing\.assumption_violated intention=(\S+)", log.read_text(errors="replace")):
+            counts[name] = counts.get(name, 0) + 1
+    return dict(sorted(counts.items()))
 
 
 def table(results: dict[str, dict[str, Any]]) -> str:
@@ -129,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=float, default=10.0, help="wall s after start before measuring (default 10)")
     p.add_argument("--speedup", type=float, default=5.0, help="mission seconds per wall second (default 5, the demo's)")
     p.add_argument("--list", action="store_true", help="list the conditions and exit")
+    p.add_argument("--keep", action="store_true", help="keep each condition's logs and state dirs (path printed)")
     args = p.parse_args(argv)
     if args.list:
         for c in CONDITIONS.values():
@@ -148,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, dict[str, Any]] = {}
     for name in names:
         print(f"{name}: {CONDITIONS[name]}", flush=True)
-        results[name] = run(CONDITIONS[name], seconds=args.seconds, warmup=args.warmup, speedup=args.speedup)
+        results[name] = run(CONDITIONS[name], seconds=args.seconds, warmup=args.warmup, speedup=args.speedup,
+                            keep=args.keep)
     base = results["clean"]
     for r in results.values():
         r["baseline_obs_per_min"] = base["obs_per_min"]
@@ -173,6 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(json.dumps(doc, indent=2) + "\n")
     print(table(results))
+    for name, r in results.items():
+        if r.get("violations_by_intention"):
+            print(f"  {name}: timing.assumption_violated by intention (whole run, start-up included): "
+                  f"{r['violations_by_intention']}")
     print(f"ratio: obs/min over the clean run of this invocation (per vehicle for other fleet sizes); wrote {OUT}")
     return 0
 

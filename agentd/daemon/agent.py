@@ -55,6 +55,7 @@ LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, acceleration, turn (patrol schedule)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
+PATROL_WAIT_SHARE = 0.75  # of the Planning budget, the longest the patrol exchange waits for the peers' proposals
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
@@ -286,10 +287,13 @@ class Agent(Inbound, Catchup):
                                           margin=b.problem.epoch_steps + FLIGHT_MARGIN_STEPS,
                                           lag=b.problem.epoch_steps, defer_plans=True)
         self.driver.negotiator = self.negotiator
-        # DSA waits at most the mission's round timeout per round; the patrol exchange may use the whole Planning
-        # budget (the verified bound on how long a reaction may take), so a slow link delays it, never stalls it
+        # DSA waits at most the mission's round timeout per round; the patrol exchange waits up to
+        # PATROL_WAIT_SHARE of the Planning budget (the verified bound on how long a reaction may take), so a slow
+        # link delays it, never stalls it, and the rest is head-room for the decision on a loaded machine (waiting
+        # to the deadline overran the budget by the loop's lag: 16 daemons on 2 cores, 49 overruns in 30 s)
         dsa = b.mission.negotiation.kind is NegotiationKind.DSA
-        self.driver.round_timeout = self.config.round_timeout_s or (b.mission.dsa.round_timeout_s if dsa else math.inf)
+        patrol_wait = PATROL_WAIT_SHARE * self.scheduler.network.budget_s("Planning")
+        self.driver.round_timeout = self.config.round_timeout_s or (b.mission.dsa.round_timeout_s if dsa else patrol_wait)
         self.autopilot.origin = b.mission.origin
         self.flight.altitude_m = b.mission.altitude_of(self.vid)  # its own layer: no two aircraft at one altitude
         self.flight.speed_mps = b.mission.v0
