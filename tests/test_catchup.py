@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from agentd import wire
 from agentd.daemon.catchup import Catchup, active_zones, constraint_digest
 from agentd.daemon.inbound import Inbound
+from agentd.daemon.zones import ZoneCommands
 from agentd.daemon.perceptions import ZonesLifted
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_no_fly_zone, parse_threat
@@ -42,9 +43,7 @@ class Vehicle(Inbound, Catchup):
         self.vid, self.verifier, self.store = vid, verifier, store
         self.beliefs = _Beliefs()
         self.counters = {"rejected_gcs": 0, "dropped_messages": 0}
-        self._constraints: list[dict[str, Any]] = []
-        self._applied: dict[tuple[str, str], dict[str, Any]] = {}
-        self._template_zones = {("nfz", "block-a")}
+        self.zone_commands = ZoneCommands(template={("nfz", "block-a")})
         self._mission_issued_at = issued_at
         self.zones: list[str] = []  # what the beliefs would hold: added, minus lifted
         self.queue = self
@@ -127,7 +126,7 @@ def test_a_zone_before_any_mission_is_refused_not_fatal(vehicle, gcs_key):
                        issued_at=0.0, fleet="demo", mission_revision=None)
     with pytest.raises(MissionError, match="no mission yet"):
         vehicle._take_constraint(cmd, zone(gcs_key[0], "z"), "d" * 64, source="gcs")
-    assert vehicle._constraints == [] and vehicle.zones == []
+    assert vehicle.zone_commands.commands == () and vehicle.zones == []
 
 
 def test_sets_for_another_revision_or_sender_are_ignored(vehicle, gcs_key):
@@ -181,13 +180,13 @@ def test_a_removal_lifts_the_zone_and_the_latest_command_decides_in_any_order(ve
     vehicle._merge_constraints(1, relayed(lift))
     assert vehicle.zones == [] and vehicle.constraint_ids() == []
     vehicle._merge_constraints(1, relayed(again))  # re-added with a new shape
-    assert vehicle.zones == ["crane"] and vehicle._applied[("nfz", "crane")]["args"]["polygon"][1] == [5, 0]
+    assert vehicle.zones == ["crane"] and vehicle.zone_commands.applied[("nfz", "crane")].args["polygon"][1] == [5, 0]
     # another vehicle hears the same three commands in the opposite order and ends with the same zones
     other = Vehicle(vehicle.verifier, StateStore(vehicle.store.dir.parent / "other"))
     for cmd in (again, lift, add):
         other._merge_constraints(1, relayed(cmd))
     assert other.zones == ["crane"] and other.constraints_digest() == vehicle.constraints_digest()
-    assert other._applied[("nfz", "crane")]["args"] == vehicle._applied[("nfz", "crane")]["args"]
+    assert other.zone_commands.applied[("nfz", "crane")].args == vehicle.zone_commands.applied[("nfz", "crane")].args
 
 
 def test_latest_wins_ties_keep_the_zone_and_families_are_separate():
@@ -207,7 +206,7 @@ def test_template_zones_are_neither_shadowed_nor_lifted_in_flight(vehicle, gcs_k
     key = gcs_key[0]
     assert vehicle._merge_constraints(1, relayed(removal(key, "block-a", revision=1, issued_at=2000.0))) == 0
     assert vehicle._merge_constraints(1, relayed(zone(key, "block-a"))) == 0
-    assert vehicle.counters["rejected_gcs"] == 2 and vehicle._constraints == []
+    assert vehicle.counters["rejected_gcs"] == 2 and vehicle.zone_commands.commands == ()
     with pytest.raises(MissionError, match="zone of the mission template"):
         vehicle._check_zone_command("nfz_remove", {"id": "block-a"})
     with pytest.raises(MissionError, match="id"):

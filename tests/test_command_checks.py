@@ -22,6 +22,7 @@ import pytest
 from agentd import wire
 from agentd.daemon.catchup import Catchup
 from agentd.daemon.inbound import Inbound
+from agentd.daemon.zones import ZoneCommands
 from agentd.daemon.perceptions import MissionAccepted, OperatorCommand
 from agentd.model.template import load_mission, mission_to_dict
 from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign
@@ -45,9 +46,7 @@ class Vehicle(Inbound, Catchup):
         self.vid, self.verifier, self.store = vid, verifier, store
         self.beliefs = _Beliefs()
         self.counters: dict[str, int] = {"rejected_gcs": 0, "dropped_messages": 0}
-        self._constraints: list[dict[str, Any]] = []
-        self._applied: dict[tuple[str, str], dict[str, Any]] = {}
-        self._template_zones = {("nfz", "block-a")}
+        self.zone_commands = ZoneCommands(template={("nfz", "block-a")})
         self._mission_issued_at: float | None = None
         self.zones: list[str] = []
         self.perceptions: list[object] = []

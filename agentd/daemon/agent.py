@@ -36,6 +36,8 @@ from agentd.daemon.library import Library
 from agentd.daemon.negotiation import Inbox, NegotiationDriver, epoch_of, percentiles, to_wire
 from agentd.daemon.perceptions import EpochTick, EventKind, ItemReached, MissionAccepted, NewNoFlyZone, NewThreat, Perception
 from agentd.daemon.scheduler import Reaction, Scheduler
+from agentd.daemon.view import IntentionCounter
+from agentd.daemon.zones import ZoneCommands
 from agentd.errors import MissionError
 from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
@@ -92,9 +94,7 @@ class Agent(Inbound, Catchup):
                               if k in self.counters or k.startswith(("dropped_", "rejected_"))})  # by-reason counts
         self._obs_seq = 0
         self._seen_obs: set[tuple[int, int]] = set()
-        self._constraints: list[dict[str, Any]] = []  # zone commands (adds, removes) taken for the current mission
-        self._applied: dict[tuple[str, str], dict[str, Any]] = {}  # (nfz|threat, id) -> the add in the beliefs
-        self._template_zones: set[tuple[str, str]] = set()  # the mission template's own zones
+        self.zone_commands = ZoneCommands()  # zone commands (adds, removes) taken for the current mission
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
         self._decls: list[Any] = []
@@ -125,8 +125,8 @@ class Agent(Inbound, Catchup):
             self.store.save_mission(self.config.mission.revision, mission_to_dict(self.config.mission))
         if self.beliefs.mission is not None:
             self._resume_constraints(self.store.load_constraints(self.beliefs.revision))
-            if self._constraints:
-                log.info("store.resumed constraints=%d", len(self._constraints))
+            if self.zone_commands:
+                log.info("store.resumed constraints=%d", len(self.zone_commands))
         observations = self.store.load_observations()
         if self.beliefs.mission is not None and observations:
             # Resume the idleness picture: the mission began no later than the first logged observation.
@@ -264,7 +264,7 @@ class Agent(Inbound, Catchup):
             await asyncio.sleep(2.0)
             self._save_state()
 
-    # ---------------------------------------------------------------- what intentions use
+    # ---------------------------------------------------------------- what intentions use (view.IntentionView)
 
     def _accept(self, revision: int, mission: Mission) -> None:
         if self.vid not in {v.id for v in mission.vehicles}:
@@ -275,10 +275,9 @@ class Agent(Inbound, Catchup):
 
     def _new_mission(self) -> None:
         b = self.beliefs
-        self._constraints, self._applied = [], {}  # zones added in flight belonged to the previous mission
-        assert b.mission is not None
-        self._template_zones = ({("nfz", z.id) for z in b.mission.no_fly_zones}
-                                | {("threat", z.id) for z in b.mission.threats})
+        assert b.mission is not None  # zones added in flight belonged to the previous mission
+        self.zone_commands.reset({("nfz", z.id) for z in b.mission.no_fly_zones}
+                                 | {("threat", z.id) for z in b.mission.threats})
         assert b.mission is not None and b.problem is not None
         self.counters["missions_accepted"] += 1
         rng = random.Random(f"{self.config.seed}/{self.vid}/{b.revision}")
@@ -493,6 +492,13 @@ class Agent(Inbound, Catchup):
             self.release_commitment()
             return
         asyncio.create_task(self.flight.fly_to(target_id, path, b.mission.t_obs, b.mission.origin))
+
+    def count(self, name: IntentionCounter, n: int = 1) -> None:
+        """An intention's count (planner calls and cuts, cut negotiations), kept with the negotiation's."""
+        self.driver.counters[name] += n
+
+    async def hold(self) -> None:
+        await self.flight.hold()
 
     async def go_home(self, why: str) -> None:
         log.warning("vehicle.returning_home reason=%s", why)

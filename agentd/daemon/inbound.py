@@ -15,32 +15,32 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 from agentd import wire
 from agentd.daemon import plausibility
 from agentd.daemon.plausibility import RateLimitedLog
 from agentd.autopilot import Telemetry
 from agentd.daemon.beliefs import PeerBelief
-from agentd.daemon.catchup import CONSTRAINT_KINDS
 from agentd.daemon.negotiation import from_wire
+from agentd.daemon.view import Host
+from agentd.daemon.zones import CONSTRAINT_KINDS
 from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand, PeerObservation,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_mission, parse_no_fly_zone, parse_threat
 from agentd.security import Verified
 
-if TYPE_CHECKING:
-    from agentd.daemon.agent import Agent
-
 log = logging.getLogger("agentd.agent")
 M = TypeVar("M")
 
 
-class Inbound:
-    """The agent's message handlers (a mixin of ``Agent``: they read and feed its state)."""
+class Inbound(Host):
+    """The agent's message handlers (a mixin of ``Agent``: they read and feed its state, ``view.HandlerHost``)."""
 
-    def _drop(self: "Agent", what: str, error: Exception | str, reason: str | None = None) -> None:
+    _drop_log: RateLimitedLog  # made on the first drop
+
+    def _drop(self, what: str, error: Exception | str, reason: str | None = None) -> None:
         """Count a refused message in ``dropped_messages`` and ``dropped_<reason>``; warn, rate-limited."""
         reason = reason or getattr(error, "reason", None) or "bad_message"
         self.counters["dropped_messages"] += 1
@@ -50,12 +50,12 @@ class Inbound:
             self._drop_log = RateLimitedLog(log)
         self._drop_log.warning(what, reason, str(error))
 
-    def _members(self: "Agent") -> frozenset[int] | None:
+    def _members(self) -> frozenset[int] | None:
         """The vehicle ids of the current mission (None while there is none)."""
         mission = self.beliefs.mission
         return None if mission is None else frozenset(v.id for v in mission.vehicles)
 
-    def _believable(self: "Agent", what: str, vehicle: int, t: float) -> bool:
+    def _believable(self, what: str, vehicle: int, t: float) -> bool:
         """A decoded peer message is from a vehicle of the mission, at a time our clock allows; else dropped."""
         problem = plausibility.member_problem(vehicle, self._members())
         if problem is not None:
@@ -67,7 +67,7 @@ class Inbound:
             return False
         return True
 
-    def _on_proposal(self: "Agent", key: str, payload: bytes) -> None:
+    def _on_proposal(self, key: str, payload: bytes) -> None:
         handed = time.monotonic()  # the epoch trace's times (NegotiationDriver.trace); nothing decides on them
         received = getattr(self.transport, "received_at", None)
         msg = self._decoded(payload, wire.Proposal, "proposal", self._key_vehicle(key))
@@ -91,12 +91,12 @@ class Inbound:
         self.inbox.put(core, sent=sent, received=received, handed=handed)
         self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).proposal = msg
 
-    def _key_vehicle(self: "Agent", key: str) -> int:
+    def _key_vehicle(self, key: str) -> int:
         """The vehicle id the key expression names (-1 if none: then no body can match it)."""
         info = self.keys.parse(key)
         return info.vehicle if info is not None and isinstance(info.vehicle, int) else -1
 
-    def _decoded(self: "Agent", payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None:
+    def _decoded(self, payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None:
         """``payload`` as a ``cls`` message (of ``vehicle``, when given); None once dropped and counted."""
         try:
             msg = wire.decode(payload)
@@ -113,7 +113,7 @@ class Inbound:
             return None
         return msg
 
-    def _on_obs(self: "Agent", key: str, payload: bytes) -> None:
+    def _on_obs(self, key: str, payload: bytes) -> None:
         msg = self._decoded(payload, wire.Observation, "observation", self._key_vehicle(key))
         if msg is None or msg.vehicle == self.vid or not self._believable("observation", msg.vehicle, msg.t):
             return
@@ -123,14 +123,14 @@ class Inbound:
             self.store.append_observation(msg)
             self.queue.put_nowait(PeerObservation(observation=msg))
 
-    def _on_state(self: "Agent", key: str, payload: bytes) -> None:
+    def _on_state(self, key: str, payload: bytes) -> None:
         msg = self._decoded(payload, wire.VehicleState, "state", self._key_vehicle(key))
         if msg is not None and msg.vehicle != self.vid and self._believable("state", msg.vehicle, msg.t):
             self.links.state(msg.vehicle, msg.t, self.clock.now(), msg.echo, self.vid)
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
 
-    def _on_alive(self: "Agent", key: str, alive: bool) -> None:
+    def _on_alive(self, key: str, alive: bool) -> None:
         info = self.keys.parse(key)
         if info is None or not isinstance(info.vehicle, int) or info.vehicle == self.vid:
             return
@@ -141,7 +141,7 @@ class Inbound:
         self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
         self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
 
-    def _refuse(self: "Agent", event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None:
+    def _refuse(self, event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None:
         """Count a refused GCS message in ``rejected_gcs`` and ``rejected_<reason>``; warn, rate-limited.
 
         ``logged``: the verifier already wrote its own (rate-limited) ``security.rejected`` line.
@@ -156,7 +156,7 @@ class Inbound:
             logs[event] = RateLimitedLog(log, event=f"{event}.rejected")
         logs[event].warning(kind, reason, str(detail))
 
-    def _checked(self: "Agent", payload: bytes, event: str, cls: type[M]) -> Verified | None:
+    def _checked(self, payload: bytes, event: str, cls: type[M]) -> Verified | None:
         """A GCS envelope whose signature, fleet and freshness hold, of type ``cls``; None once refused.
 
         Nothing is recorded in the replay guard here: the caller accepts it only
@@ -176,12 +176,12 @@ class Inbound:
             return None
         return verified
 
-    def _record(self: "Agent", verified: Verified) -> None:
+    def _record(self, verified: Verified) -> None:
         """Record a message that passed every check in the replay guard, and keep the guard on disk."""
         self.verifier.accept(verified)
         self.store.save_replay_guard(self.verifier.export_guard())
 
-    def _on_mission(self: "Agent", key: str, payload: bytes) -> None:
+    def _on_mission(self, key: str, payload: bytes) -> None:
         verified = self._checked(payload, "mission", wire.MissionOffer)
         if verified is None:
             return
@@ -202,7 +202,7 @@ class Inbound:
         self.store.save_mission(msg.revision, msg.mission, envelope=payload)
         self.queue.put_nowait(MissionAccepted(revision=msg.revision, mission=mission))
 
-    def _on_cmd(self: "Agent", key: str, payload: bytes) -> None:
+    def _on_cmd(self, key: str, payload: bytes) -> None:
         """A live GCS command, checked in the order of docs/PROTOCOL.md ("Commands: the checks")."""
         verified = self._checked(payload, "command", wire.Command)  # signature, key, fleet, not replayed
         if verified is None:
@@ -226,7 +226,7 @@ class Inbound:
         else:
             self.queue.put_nowait(OperatorCommand(command=msg))
 
-    def _revision_problem(self: "Agent", cmd: wire.Command) -> str | None:
+    def _revision_problem(self, cmd: wire.Command) -> str | None:
         """Why ``cmd`` does not apply to the mission revision we fly, or None (it names ours, or none)."""
         if cmd.mission_revision is None or (self.beliefs.mission is not None
                                             and cmd.mission_revision == self.beliefs.revision):
@@ -234,14 +234,14 @@ class Inbound:
         ours = self.beliefs.revision if self.beliefs.mission is not None else None
         return f"bound to mission revision {cmd.mission_revision}, this vehicle flies {ours}"
 
-    def _add_constraint(self: "Agent", kind: str, args: dict[str, Any]) -> None:
+    def _add_constraint(self, kind: str, args: dict[str, Any]) -> None:
         """Queue an operator's no-fly zone or threat (MissionError when its shape is bad)."""
         if kind == "nfz_add":
             self.queue.put_nowait(NewNoFlyZone(zone=parse_no_fly_zone(args, source="nfz_add command")))
         else:
             self.queue.put_nowait(NewThreat(threat=parse_threat(args, source="threat_add command")))
 
-    def _on_telemetry(self: "Agent", tel: Telemetry) -> None:
+    def _on_telemetry(self, tel: Telemetry) -> None:
         loop = asyncio.get_running_loop()
         if loop.time() - self._telemetry_at >= 0.05:
             self._telemetry_at = loop.time()

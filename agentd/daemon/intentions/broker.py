@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from agentd.daemon.perceptions import EventKind
 from agentd.daemon.scheduler import Reaction
+from agentd.daemon.view import IntentionView
 from agentd.planning.broker import choose
-
-if TYPE_CHECKING:
-    from agentd.daemon.agent import Agent
 
 
 class Broker:
     name = "Broker"
 
-    def __init__(self, agent: "Agent") -> None:
+    def __init__(self, agent: IntentionView) -> None:
         self.agent = agent
 
     async def run(self, reaction: Reaction, deadline: float) -> str:

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from agentd.daemon.library import run_planner
 from agentd.daemon.perceptions import EventKind
 from agentd.daemon.scheduler import Reaction
+from agentd.daemon.view import IntentionView
 from agentd.planning.conflicts import check_strategic_collisions
 from agentd.planning.micro import PlanRequest
-
-if TYPE_CHECKING:
-    from agentd.daemon.agent import Agent
 
 
 class Planning:
@@ -25,7 +21,7 @@ class Planning:
 
     name = "Planning"
 
-    def __init__(self, agent: "Agent") -> None:
+    def __init__(self, agent: IntentionView) -> None:
         self.agent = agent
 
     async def run(self, reaction: Reaction, deadline: float) -> str:
@@ -45,12 +41,12 @@ class Planning:
         request = PlanRequest(now=a.now_step(), situation=a.situation(), candidates=free,
                               last_obs=tuple(a.beliefs.last_obs), max_expansions=a.config.max_expansions)
         run = await run_planner(problem, request, deadline - a.config.margin_s, slowdown_s=a.config.planner_slowdown_s)
-        a.driver.counters["planner_calls"] += 1
-        a.driver.counters["planner_cuts"] += int(run.cut)
+        a.count("planner_calls")
+        a.count("planner_cuts", int(run.cut))
         if run.candidates:
             a.library.fill(run.candidates)
         return "done"
 
     def cut(self, reaction: Reaction) -> str:
-        self.agent.driver.counters["cut_negotiations"] += int(reaction.event.kind is EventKind.EPOCH)
+        self.agent.count("cut_negotiations", int(reaction.event.kind is EventKind.EPOCH))
         return "done"

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from agentd.daemon.perceptions import EventKind
 from agentd.daemon.scheduler import Reaction
-
-if TYPE_CHECKING:
-    from agentd.daemon.agent import Agent
+from agentd.daemon.view import IntentionView
 
 
 class Reactive:
@@ -16,7 +12,7 @@ class Reactive:
 
     name = "Reactive"
 
-    def __init__(self, agent: "Agent") -> None:
+    def __init__(self, agent: IntentionView) -> None:
         self.agent = agent
 
     async def run(self, reaction: Reaction, deadline: float) -> str:
@@ -31,7 +27,7 @@ class Reactive:
             await self.agent.go_home("recalled by the GCS")
             return "go_home"
         if ev.kind is EventKind.COMMAND and b.holding:
-            await self.agent.flight.hold()
+            await self.agent.hold()
         return "replan"
 
     def cut(self, reaction: Reaction) -> str:

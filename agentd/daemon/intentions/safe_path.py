@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from agentd.daemon.scheduler import Reaction
-
-if TYPE_CHECKING:
-    from agentd.daemon.agent import Agent
+from agentd.daemon.view import IntentionView
 
 
 class SafePath:
@@ -15,7 +11,7 @@ class SafePath:
 
     name = "SafePath"
 
-    def __init__(self, agent: "Agent") -> None:
+    def __init__(self, agent: IntentionView) -> None:
         self.agent = agent
 
     async def run(self, reaction: Reaction, deadline: float) -> str:
