@@ -1,0 +1,218 @@
+"""One real ``Agent`` in process: the in-memory hub for Zenoh, a fake autopilot for MAVLink, the example mission.
+
+What a peer and an operator see of it: it publishes proposals, takes a
+commitment and uploads that visit to its autopilot, answers a status query,
+takes a signed no-fly zone and serves it to peers, and drops (and counts) a
+malformed message. Also: the intentions and the message handlers use only the
+members of the agent that ``agentd.daemon.view`` declares, and a real agent
+has every one of them.
+"""
+
+from __future__ import annotations
+
+import ast
+import asyncio
+import inspect
+import time
+from pathlib import Path
+
+import pytest
+
+from agentd import wire
+from agentd.autopilot import MAV_CMD_NAV_WAYPOINT, MissionItem, Telemetry
+from agentd.clock import FleetClock
+from agentd.daemon import catchup, inbound, view
+from agentd.daemon.agent import Agent
+from agentd.daemon.cli import timing_network
+from agentd.daemon.config import DaemonConfig
+from agentd.model.template import load_mission
+from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign
+from agentd.store import StateStore
+from agentd.testing import MemoryHub, until
+from agentd.transport.keys import Keys
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "deploy" / "missions" / "example.yaml"
+SPEEDUP = 4.0  # a 2 s epoch every 0.5 s of wall time
+HOME = (30.0, 30.0)  # vehicle 1's home in the example mission
+
+
+class FakeAutopilot:
+    """What the agent and its flight director use of ``agentd.autopilot.Autopilot``: records missions, reports a position."""
+
+    def __init__(self) -> None:
+        self.link_ok = True
+        self.origin = None
+        self.fuel_capacity = 100.0
+        self.uploads: list[list[MissionItem]] = []
+        self.commands: list[str] = []
+        self._telemetry_cbs: list = []
+        self._reached_cbs: list = []
+
+    def on_telemetry(self, cb) -> None:  # type: ignore[no-untyped-def]
+        self._telemetry_cbs.append(cb)
+
+    def on_reached(self, cb) -> None:  # type: ignore[no-untyped-def]
+        self._reached_cbs.append(cb)
+
+    async def upload_mission(self, items) -> None:  # type: ignore[no-untyped-def]
+        self.uploads.append(list(items))
+
+    async def start_mission(self, seq: int | None = None) -> None:
+        self.commands.append(f"start {seq}")
+
+    async def hold(self) -> None:
+        self.commands.append("hold")
+
+    async def return_to_launch(self) -> None:
+        self.commands.append("rtl")
+
+    async def report(self) -> None:
+        """Telemetry at 10 Hz: parked at home, full, with a 3D fix."""
+        while True:
+            tel = Telemetry(east=HOME[0], north=HOME[1], alt=60.0, fuel=100.0, battery_pct=100.0, mode="AUTO.LOITER",
+                            armed=True, gps_fix=3)
+            for cb in self._telemetry_cbs:
+                cb(tel)
+            await asyncio.sleep(0.1)
+
+
+def _agent(tmp_path: Path, hub: MemoryHub, verifier: Verifier, autopilot: FakeAutopilot) -> tuple[Agent, StateStore]:
+    mission = load_mission(EXAMPLE)
+    cfg = DaemonConfig(vehicle_id=1, fleet="demo", mission=mission, mission_path=EXAMPLE, state_dir=tmp_path / "state",
+                       speedup=SPEEDUP, clock_epoch=time.time(), deadline_s=2.0, planning_s=0.4, seed=7,
+                       state_period_s=0.2)
+    store = StateStore(cfg.state_dir)
+    agent = Agent(cfg, transport=hub.transport(1), autopilot=autopilot, store=store,  # type: ignore[arg-type]
+                  clock=FleetClock(epoch=cfg.clock_epoch, speedup=cfg.speedup), network=timing_network(cfg),
+                  verifier=verifier)
+    return agent, store
+
+
+def test_one_agent_proposes_commits_uploads_answers_and_drops_garbage(tmp_path: Path) -> None:
+    priv, _ = generate_keypair(tmp_path / "keys")
+    gcs_key = load_signing_key(priv)
+    verifier = Verifier(load_verify_keys(tmp_path / "keys"), fleet="demo")
+    keys = Keys("demo")
+
+    async def go() -> None:
+        hub = MemoryHub()
+        gcs = hub.transport("gcs")
+        proposals: list[wire.Proposal] = []
+
+        def heard(key: str, payload: bytes) -> None:
+            msg = wire.decode(payload)
+            if isinstance(msg, wire.Proposal):
+                proposals.append(msg)
+
+        gcs.subscribe(keys.proposal(), heard)
+        autopilot = FakeAutopilot()
+        agent, store = _agent(tmp_path, hub, verifier, autopilot)
+        for name in view.HandlerHost.__annotations__:  # the state the handlers were declared to need is there
+            assert hasattr(agent, name), name
+        reporting = asyncio.create_task(autopilot.report())
+        running = asyncio.create_task(agent.run())
+        try:
+            # it negotiates on the hub, commits to a visit and flies it
+            await until(lambda: any(p.vehicle == 1 for p in proposals), 5.0, what="a proposal from vehicle 1")
+            await until(lambda: autopilot.uploads, 6.0, what="a mission uploaded to the autopilot")
+            committed = agent.status()["committed"]
+            assert committed is not None
+            items = autopilot.uploads[0]
+            target = next(t for t in agent.beliefs.mission.targets if t.id == agent.status()["mavlink_target"])
+            last = [i for i in items if i.command == MAV_CMD_NAV_WAYPOINT][-1]
+            assert last.param1 == agent.beliefs.mission.t_obs  # the target, with its observation hold
+            assert target.id == committed and "start 0" in autopilot.commands
+            assert all(p.revision == 1 and p.epoch >= 0 for p in proposals)
+
+            # an operator's status query is answered with what it flies
+            replies = await gcs.query(keys.status(1), timeout=1.0)
+            assert len(replies) == 1
+            reply = wire.decode(replies[0][1])
+            assert isinstance(reply, wire.StatusReply) and reply.vehicle == 1
+            assert reply.status["mission"] == "example" and reply.status["revision"] == 1
+            assert reply.status["position"] == list(HOME) and reply.status["negotiator"] == "patrol"
+            assert reply.status["counters"]["flight_uploads"] >= 1 and reply.status["counters"]["epochs"] >= 1
+
+            # a signed no-fly zone is taken, in force, and served to a peer that asks
+            zone = sign("command", {"revision": 1, "target_vehicle": "all", "kind": "nfz_add", "issued_at": 10.0,
+                                    "args": {"id": "crane", "polygon": [[500, 500], [520, 500], [520, 520]]},
+                                    "fleet": "demo", "mission_revision": None}, gcs_key)
+            await gcs.publish(keys.cmd("all"), zone)
+            await until(lambda: agent.constraint_ids() == ["crane"], 2.0, what="the zone taken")
+            await until(lambda: any(z.id == "crane" for z in agent.beliefs.mission.no_fly_zones), 2.0,
+                        what="the zone in the beliefs")
+            served = wire.decode((await gcs.query(keys.constraints(1), timeout=1.0))[0][1])
+            assert isinstance(served, wire.ConstraintSet) and served.commands == (zone,)
+            assert store.load_constraints(1)[0]["envelope"] == zone.hex()
+
+            # a malformed message on the hub is dropped and counted, and the agent carries on
+            before = agent.counters["dropped_messages"]
+            await gcs.publish(keys.state(2), b"\xc1 not msgpack")
+            await until(lambda: agent.counters["dropped_messages"] == before + 1, 2.0, what="the drop counted")
+            assert agent.counters["dropped_not_msgpack"] == 1  # and by reason
+            epochs = agent.driver.counters["epochs"]
+            await until(lambda: agent.driver.counters["epochs"] > epochs, 3.0, what="another epoch negotiated")
+            assert agent.counters["loop_restarts"] == 0 and agent.counters["belief_revision_errors"] == 0
+        finally:
+            agent.stop()
+            await asyncio.wait_for(running, 5.0)
+            reporting.cancel()
+            store.close()
+        assert autopilot.commands[-1] == "hold"  # left the vehicle holding, as configured
+
+    asyncio.run(asyncio.wait_for(go(), 30.0))
+
+
+# --- the declared views: what the intentions and the handlers use of the agent, and that Agent has it ---
+
+def _members(protocol: type) -> set[str]:
+    """The members a Protocol declares: its methods, properties and annotated attributes."""
+    return ({n for n, v in vars(protocol).items()
+             if (inspect.isfunction(v) or isinstance(v, property)) and not n.startswith("__")}
+            | set(vars(protocol).get("__annotations__", {})))
+
+
+def _used_on(tree: ast.AST, base: str) -> set[str]:
+    """Attribute names read on the name ``base`` (``a.x``) and on ``self.agent`` (``self.agent.x``)."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            v = node.value
+            if isinstance(v, ast.Name) and v.id == base:
+                out.add(node.attr)
+            elif isinstance(v, ast.Attribute) and v.attr == "agent" and isinstance(v.value, ast.Name) and v.value.id == "self":
+                out.add(node.attr)
+    return out
+
+
+def test_the_intentions_use_only_the_declared_view_and_the_agent_provides_it() -> None:
+    declared = _members(view.IntentionView)
+    for path in sorted((ROOT / "agentd" / "daemon" / "intentions").glob("*.py")):
+        source = path.read_text()
+        assert "daemon.agent" not in source, f"{path.name} imports the agent"
+        used = _used_on(ast.parse(source), "a")
+        assert used <= declared, f"{path.name} uses {sorted(used - declared)} beyond view.IntentionView"
+    for name in declared:
+        assert hasattr(Agent, name) or name in ("beliefs", "library", "config"), name
+        if inspect.isfunction(getattr(view.IntentionView, name, None)):
+            want = inspect.signature(getattr(view.IntentionView, name))
+            have = inspect.signature(getattr(Agent, name))
+            assert list(have.parameters) == list(want.parameters), name
+            assert inspect.iscoroutinefunction(getattr(Agent, name)) == inspect.iscoroutinefunction(
+                getattr(view.IntentionView, name)), name
+
+
+@pytest.mark.parametrize("module, cls", [(inbound, "Inbound"), (catchup, "Catchup")])
+def test_the_handlers_use_only_their_own_members_and_the_declared_host(module, cls) -> None:
+    tree = ast.parse(Path(module.__file__).read_text())
+    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
+    own = {f.name for f in node.body if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))}
+    own |= {t.target.id for t in node.body if isinstance(t, ast.AnnAssign) and isinstance(t.target, ast.Name)}
+    own |= {"_refusal_logs", "__dict__"}  # Inbound's lazily made refusal logs
+    used = _used_on(node, "self")
+    undeclared = used - own - _members(view.HandlerHost)
+    assert not undeclared, f"{cls} uses {sorted(undeclared)} of the agent without declaring it in view.HandlerHost"
+    for name in _members(view.HandlerHost):
+        if inspect.isfunction(getattr(view.HandlerHost, name, None)):
+            assert inspect.isfunction(getattr(Agent, name, None)), f"the agent lacks {name}"
