@@ -109,11 +109,12 @@ def test_status_shows_the_link_figures_of_every_peer(links: tuple[Netns, Fleet])
     net, fleet = links
     net.set_links(delay_ms=20, among=VEHICLES)
 
-    def delayed(st: dict[int, dict]) -> bool:  # the figures are over each peer's last 200 samples: wait for them
-        return set(st) == set(VEHICLES) and all((l.get("delay_ms_p50") or 0) >= 19.0 for s in st.values()
-                                                  for l in s["links"].values())
+    def delayed(st: dict[int, dict]) -> bool:  # figures over each peer's last 200 samples: wait for new ones
+        return set(st) == set(VEHICLES) and all(
+            (l.get("delay_ms_p50") or 0) >= 19.0 and (l.get("rtt_ms_p50") or 0) >= 39.0
+            for s in st.values() for l in s["links"].values())
 
-    deadline = time.monotonic() + 45
+    deadline = time.monotonic() + 60
     time.sleep(8)  # a few dozen states each way
     while not delayed(st := statuses(fleet)) and time.monotonic() < deadline:
         time.sleep(2)
