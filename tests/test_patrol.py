@@ -327,3 +327,14 @@ def test_two_vehicles_holding_one_target_after_a_cut_leave_it_to_exactly_one() -
                           previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
     assert again.proposal.itinerary.committed
     assert negs[2].on_proposals([], alive=frozenset({1, 2})).outcome.itinerary.committed
+
+
+def test_targets_not_observed_yet_count_alike_on_vehicles_that_joined_apart() -> None:
+    """Each daemon's "not observed yet" value is when it accepted the mission; plans must not depend on it."""
+    pb = paper_problem(4)
+    negs = {vid: PatrolNegotiator(pb, vid, align=2, lag=2) for vid in (1, 2)}
+    accepted = {1: 10, 2: 13}  # vehicle 2 got the mission 3 s later
+    for vid, n in negs.items():
+        n.unobserved = accepted[vid]
+    sends = _exchange_epoch(pb, negs, 20, {vid: [accepted[vid]] * pb.n for vid in negs})
+    assert sends[1].proposal.plan == sends[2].proposal.plan

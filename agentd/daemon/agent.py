@@ -133,6 +133,7 @@ class Agent(Inbound, Catchup):
             b = self.beliefs
             first = int(min(o.t for o in observations) // b.mission.step_s)
             b.last_obs = [min(v, first) for v in b.last_obs]
+            b.idle_since = min(b.idle_since, first)
             for obs in observations:
                 b.observe(obs.target, obs.t)
                 self._seen_obs.add((obs.vehicle, obs.seq))
@@ -399,7 +400,7 @@ class Agent(Inbound, Catchup):
         assert b.problem is not None and b.mission is not None
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
-            last_obs=list(b.last_obs), alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
+            last_obs=list(b.last_obs), unobserved=b.idle_since, alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
             gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s),
             dequeued_at=reaction.started)

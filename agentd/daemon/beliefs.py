@@ -69,6 +69,7 @@ class Beliefs:
     mode: str = "UNKNOWN"
     epoch: int = -1
     mission_start: float = 0.0  # mission time at which the current mission was accepted
+    idle_since: int = 0  # step from which a target not yet observed counts as unobserved (differs per vehicle)
 
     @property
     def ready(self) -> bool:
@@ -115,6 +116,7 @@ def install_mission(b: Beliefs, revision: int, mission: Mission, now: float) -> 
     b.problem = Problem(mission, geometry)
     start = int(math.floor(now / mission.step_s))
     b.last_obs = [start] * b.problem.n
+    b.idle_since = start
     b.mission_start = now
     b.goal = mission.goal
     b.itinerary = None

@@ -258,7 +258,7 @@ class NegotiationDriver:
                         deadline: float, valid: Callable[[Itinerary], bool],
                         peers: dict[int, VehicleSituation] | None = None,
                         gone: frozenset[int] = frozenset(), scheduled_at: float | None = None,
-                        dequeued_at: float | None = None) -> Outcome:
+                        dequeued_at: float | None = None, unobserved: int | None = None) -> Outcome:
         """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``.
 
         ``scheduled_at`` (``time.monotonic()``) is when the epoch began on the shared clock, ``dequeued_at`` when its
@@ -277,6 +277,7 @@ class NegotiationDriver:
         self.inbox.forget_before(epoch - 1)
         self._patrol_plans(problem)
         if isinstance(self.negotiator, PatrolNegotiator):
+            self.negotiator.unobserved = unobserved
             for vid in gone & set(self.negotiator.known):
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
@@ -303,7 +304,11 @@ class NegotiationDriver:
                 skew = self._trace_round(row, sums, epoch, action.proposal.round, alive, heard, t_send, t_pub, t_woke)
                 skew_total += max(0.0, skew) * 1000.0 if skew is not None and alive <= heard else 0.0
                 t_decide = time.monotonic()
+                replans = getattr(self.negotiator, "disagreement_replans", 0)
                 action = self.negotiator.on_proposals(got, alive=alive)
+                if getattr(self.negotiator, "disagreement_replans", 0) > replans:
+                    log.info("patrol.plans_disagree epoch=%d (peers kept announcing another plan: planning again)",
+                             epoch)
             elif isinstance(action, Plan):
                 rounds_left = exchanges - self.negotiator.round + 1
                 share = max(0.0, deadline - loop.time()) / max(1, rounds_left)

@@ -108,6 +108,7 @@ class PatrolNegotiator:
         self.slack = slack
         self.margin = margin
         self.lag = lag  # steps an observation may still be in flight to some peer: plans ignore younger ones
+        self.unobserved: int | None = None  # last_obs values <= this mean "not observed yet" (set by the driver)
         self.builder = builder  # None: the driver builds plans itself (``wanted`` / ``install``)
         self.plan: PatrolPlan | None = None
         self.plan_key: tuple[object, ...] | None = None
@@ -203,9 +204,13 @@ class PatrolNegotiator:
         An observation made just before a re-plan reaches the observer at once
         and its peers a link delay later; planning from it would let equal
         knowledge differ by what is in flight. Younger ones give way to the one
-        before them, as seen by every vehicle alike.
+        before them, as seen by every vehicle alike. A target not observed yet
+        counts from mission time 0 on every vehicle: each one's own "not yet"
+        value is when it accepted the mission, which differs by seconds.
         """
-        return tuple(t if t <= now - self.lag else before for t, before in zip(self._obs, self._obs_before))
+        settled = (t if t <= now - self.lag else before for t, before in zip(self._obs, self._obs_before))
+        never = self.unobserved
+        return tuple(0 if never is not None and t <= never else t for t in settled)
 
     def _note_digests(self, heard: Iterable[Proposal]) -> None:
         """Count epochs in which a peer heard flies another plan; if it goes on, plan again (all at once)."""
