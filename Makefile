@@ -31,7 +31,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)
-	$(BIN)/python -m sitl.demo
+	$(BIN)/python -m sitl.fleet.demo
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

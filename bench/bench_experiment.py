@@ -1,6 +1,6 @@
 """Wall time of the whole section 5.3 experiment (150 runs x 1000 steps) on this machine.
 
-Two timings, both through ``sitl.experiment.run_experiment`` (the code behind
+Two timings, both through ``sitl.batch.experiment.run_experiment`` (the code behind
 ``sitl experiment paper-5.3``): the experiment the issue asks for (both
 planners, decentralized + centralized), then all four strategies (with the
 TSP-cycle and greedy baselines). Target: both planners under 120 s on 2 cores.
@@ -19,8 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.experiment import STRATEGIES, ExperimentConfig, run_experiment
-from sitl.progress import Progress
+from sitl.batch.experiment import STRATEGIES, ExperimentConfig, run_experiment
+from sitl.batch.progress import Progress
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_S = 120.0

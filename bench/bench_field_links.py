@@ -1,7 +1,7 @@
 """Field links: how much the fleet observes over delayed, lossy links and at 8 and 16 vehicles.
 
 Each condition is one fleet (N sitl + N agentd, each vehicle in its own
-network namespace on a bridge, ``sitl/netns.py``) flying the example mission
+network namespace on a bridge, ``sitl/fleet/netns.py``) flying the example mission
 (extra vehicles added next to the first four for 8 and 16) for a short window
 of wall time after a warm-up. Reported per condition, from the daemons' own
 records: observations per wall minute (and per vehicle-minute), epochs that
@@ -37,9 +37,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agentd.model.template import load_mission, mission_to_dict  # noqa: E402
-from sitl.fieldrun import measure, wait_flying  # noqa: E402
 from sitl.fleet import Fleet  # noqa: E402
-from sitl.netns import GCS, Netns, available  # noqa: E402
+from sitl.fleet.fieldrun import measure, wait_flying  # noqa: E402
+from sitl.fleet.netns import GCS, Netns, available  # noqa: E402
 
 OUT = ROOT / "bench" / "results" / "field_links.json"
 MISSION = ROOT / "deploy" / "missions" / "example.yaml"

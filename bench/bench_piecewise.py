@@ -36,8 +36,8 @@ from agentd.model.mission import CostModel, Mission, PiecewiseRate
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning import micro
 from agentd.planning.micro import PlanRequest
-from sitl import batch
-from sitl.scenarios import paper_mission
+from sitl.batch import simulator
+from sitl.batch.scenarios import paper_mission
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_RATIO = 2.0
@@ -76,7 +76,7 @@ def _timed_run(kind: str, seed: int, horizon: int) -> float:
     """CPU seconds (this thread) of one seeded DSA batch run, set-up excluded."""
     problem = Problem(variant(paper_mission(seed), kind), FreeSpace())
     c0 = time.thread_time()
-    batch.simulate(problem, batch.DsaStrategy(problem, seed), horizon)
+    simulator.simulate(problem, simulator.DsaStrategy(problem, seed), horizon)
     return time.thread_time() - c0
 
 
@@ -90,12 +90,12 @@ def _timed_calls(kind: str, seed: int, horizon: int) -> list[float]:
         ms.append((time.thread_time_ns() - c0) / 1e6)
         return out
 
-    saved = batch.best_plan
-    batch.best_plan = timing  # a wrapper, same results
+    saved = simulator.best_plan
+    simulator.best_plan = timing  # a wrapper, same results
     try:
         _timed_run(kind, seed, horizon)
     finally:
-        batch.best_plan = saved
+        simulator.best_plan = saved
     return ms
 
 

@@ -37,8 +37,8 @@ import numpy as np
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning import central, micro
 from agentd.planning.micro import PlanRequest, best_plan, plan
-from sitl import batch
-from sitl.scenarios import paper_mission
+from sitl.batch import simulator
+from sitl.batch.scenarios import paper_mission
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_P99_MS = 5.0
@@ -53,15 +53,15 @@ def record_requests(seeds: range, horizon: int) -> list[tuple[Problem, PlanReque
         recorded.append((problem, request))
         return micro.best_plan(problem, request)
 
-    saved = batch.best_plan, central.best_plan
-    batch.best_plan = central.best_plan = recording  # the bench's only hook: a wrapper, same results
+    saved = simulator.best_plan, central.best_plan
+    simulator.best_plan = central.best_plan = recording  # the bench's only hook: a wrapper, same results
     try:
         for seed in seeds:
             problem = Problem(paper_mission(seed), FreeSpace())
-            batch.simulate(problem, batch.DsaStrategy(problem, seed), horizon)
-            batch.simulate(problem, batch.CentralStrategy(problem), horizon)
+            simulator.simulate(problem, simulator.DsaStrategy(problem, seed), horizon)
+            simulator.simulate(problem, simulator.CentralStrategy(problem), horizon)
     finally:
-        batch.best_plan, central.best_plan = saved
+        simulator.best_plan, central.best_plan = saved
     return recorded
 
 

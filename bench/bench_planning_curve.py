@@ -28,8 +28,8 @@ import numpy as np
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning import micro
 from agentd.planning.micro import PlanRequest
-from sitl import batch
-from sitl.scenarios import paper_mission
+from sitl.batch import simulator
+from sitl.batch.scenarios import paper_mission
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -48,14 +48,14 @@ def calls_for(n_targets: int, seeds: range, horizon: int) -> tuple[list[float], 
         sizes.append(len(request.candidates))
         return out
 
-    saved = batch.best_plan
-    batch.best_plan = timing  # a wrapper, same results
+    saved = simulator.best_plan
+    simulator.best_plan = timing  # a wrapper, same results
     try:
         for seed in seeds:
             problem = Problem(paper_mission(seed, n_targets=n_targets), FreeSpace())
-            batch.simulate(problem, batch.DsaStrategy(problem, seed), horizon)
+            simulator.simulate(problem, simulator.DsaStrategy(problem, seed), horizon)
     finally:
-        batch.best_plan = saved
+        simulator.best_plan = saved
     return cpu, wall, sizes
 
 

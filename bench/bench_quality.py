@@ -5,8 +5,8 @@ P_E) and ``clustered`` (4 far-apart clusters), then the four dynamic presets
 (``lost``: a vehicle lost at 30% of the horizon; ``added``: 25% more targets
 at 40%; ``zone``: a no-fly band across the tour at 30%; ``swap``: priorities
 swapped at 50%) on the ``priority`` and ``paper-5.3`` bases. Strategies: every
-name in ``sitl.experiment.STRATEGIES``, so a new one appears by itself. Runs
-``i`` use seed ``seed + i`` for every strategy (``sitl.experiment``). The
+name in ``sitl.batch.experiment.STRATEGIES``, so a new one appears by itself. Runs
+``i`` use seed ``seed + i`` for every strategy (``sitl.batch.experiment``). The
 table gives mean ECI (± Student-t 95%), idle_worst and t_exp, each strategy's
 mean ECI over the cycle's, and whether that ratio meets the issue's target
 for the scenario. Writes bench/results/quality.json.
@@ -24,9 +24,9 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.experiment import STRATEGIES, ExperimentConfig, run_experiment
-from sitl.progress import Progress
-from sitl.summary import eci_ratios
+from sitl.batch.experiment import STRATEGIES, ExperimentConfig, run_experiment
+from sitl.batch.progress import Progress
+from sitl.batch.summary import eci_ratios
 
 RESULTS = Path(__file__).resolve().parent / "results"
 STATIC = ("paper-5.3", "priority", "clustered")

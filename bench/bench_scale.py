@@ -35,8 +35,8 @@ from agentd.model.mission import Mission
 from agentd.model.problem import Problem
 from agentd.model.template import load_mission
 from sitl import batch
-from sitl.baselines import TspCycleStrategy
-from sitl.progress import Progress, StepProgress
+from sitl.batch.baselines import TspCycleStrategy
+from sitl.batch.progress import Progress, StepProgress
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"

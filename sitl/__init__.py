@@ -1,4 +1,14 @@
-"""sitl: the kinematic MAVLink vehicle stand-in and the in-process batch fleet simulator.
+"""sitl: everything that stands in for the field, in three subpackages.
+
+- ``sitl.vehicle``: the kinematic MAVLink vehicle, ``sitl --id N`` (PX4-style
+  ports, mission protocol, commands, parameters, telemetry);
+- ``sitl.batch``: the in-process batch fleet simulator, its scenarios, events
+  and baselines, and the paper's experiment, ``sitl experiment``;
+- ``sitl.fleet``: the multi-process fleet on localhost (``Fleet``), the demo and
+  the field links in network namespaces.
+
+``sitl.kinematics`` is the point-mass model the vehicle and the batch simulator
+both fly; ``sitl.cli`` is the ``sitl`` command; ``sitl.testing`` the test support.
 
 The vehicle's public names are re-exported lazily (PEP 562), so importing
 ``sitl.kinematics`` for the batch simulator does not pull in pymavlink.
@@ -15,16 +25,16 @@ _EXPORTS = {
     "VehicleStatus": "sitl.vehicle",
     "Faults": "sitl.vehicle",
     "BROADCAST": "sitl.vehicle",
-    "FlightConfig": "sitl.vehicle_flight",
-    "FlightMode": "sitl.px4_modes",
-    "MissionItem": "sitl.mission_item",
-    "MissionProtocol": "sitl.mission_protocol",
-    "Timing": "sitl.mission_protocol",
+    "FlightConfig": "sitl.vehicle",
+    "FlightMode": "sitl.vehicle",
+    "MissionItem": "sitl.vehicle",
+    "MissionProtocol": "sitl.vehicle",
+    "Timing": "sitl.vehicle",
     "GeoPoint": "agentd.geo",
     "enu_to_geo": "agentd.geo",
     "geo_to_enu": "agentd.geo",
-    "run_vehicle": "sitl.udp",
-    "VehicleLink": "sitl.udp",
+    "run_vehicle": "sitl.vehicle",
+    "VehicleLink": "sitl.vehicle",
 }
 
 __all__ = sorted(_EXPORTS)

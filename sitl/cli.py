@@ -8,10 +8,10 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "experiment":
-        from sitl.experiment import main as experiment_main
+        from sitl.batch.experiment import main as experiment_main
 
         return experiment_main(args[1:])
-    from sitl.vehicle_cli import main as vehicle_main
+    from sitl.vehicle.cli import main as vehicle_main
 
     return vehicle_main(args)
 

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.fleet import free_udp_ports
+from sitl.fleet.launcher import free_udp_ports
 
 T = TypeVar("T")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from agentd.model.problem import FreeSpace, Problem
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 
 @pytest.fixture

@@ -13,9 +13,9 @@ import pytest
 from agentd.model.metrics import instantaneous_eci, observation_times, run_metrics
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning.itinerary import Itinerary, VehicleSituation
-from sitl.baselines import GreedyStrategy, TspCycleStrategy, good_tour, tour_length
 from sitl.batch import simulate
-from sitl.scenarios import paper_mission
+from sitl.batch.baselines import GreedyStrategy, TspCycleStrategy, good_tour, tour_length
+from sitl.batch.scenarios import paper_mission
 
 
 class Recorder:

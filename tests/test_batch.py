@@ -7,7 +7,7 @@ import math
 from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
 from agentd.model.problem import FreeSpace, Problem
 from sitl.batch import CentralStrategy, DsaStrategy, simulate
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 
 def test_vehicles_fly_at_cruise_speed_and_observe_for_t_obs() -> None:

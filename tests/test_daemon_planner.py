@@ -9,7 +9,7 @@ from agentd.daemon.library import run_planner
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning.itinerary import VehicleSituation
 from agentd.planning.micro import PlanRequest
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 
 def request(problem: Problem) -> PlanRequest:

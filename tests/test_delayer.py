@@ -1,4 +1,4 @@
-"""The NFQUEUE delayer's logic (sitl/delayer.py) with packets that only record their verdict: order, delay, bounds."""
+"""The NFQUEUE delayer's logic (sitl/fleet/delayer.py) with packets that only record their verdict: order, delay, bounds."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from sitl.delayer import Delayer, load_delays
+from sitl.fleet.delayer import Delayer, load_delays
 
 
 class Packet:

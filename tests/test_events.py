@@ -12,14 +12,14 @@ import pytest
 from agentd.model.eci import EventModel
 from agentd.model.metrics import instantaneous_eci, observation_times, run_metrics
 from agentd.model.problem import FreeSpace, Problem
-from sitl.baselines import GreedyStrategy, TspCycleStrategy
 from sitl.batch import CentralStrategy, DsaStrategy, simulate
-from sitl.errors import ScenarioError
-from sitl.event_syntax import load_events, parse_event, parse_events, split_scenario
-from sitl.events import PRESETS, TargetsAdded, VehicleLost, When, ZoneAppeared
-from sitl.experiment import main
-from sitl.scenarios import PAPER_P_E, paper_mission, priority_mission
-from sitl.timeline import build_timeline
+from sitl.batch.baselines import GreedyStrategy, TspCycleStrategy
+from sitl.batch.errors import ScenarioError
+from sitl.batch.event_syntax import load_events, parse_event, parse_events, split_scenario
+from sitl.batch.events import PRESETS, TargetsAdded, VehicleLost, When, ZoneAppeared
+from sitl.batch.experiment import main
+from sitl.batch.scenarios import PAPER_P_E, paper_mission, priority_mission
+from sitl.batch.timeline import build_timeline
 
 H = 600
 

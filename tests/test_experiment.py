@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from sitl.batch.experiment import main
+from sitl.batch.progress import Progress
+from sitl.batch.summary import describe, t975
 from sitl.cli import main as sitl_main
-from sitl.experiment import main
-from sitl.progress import Progress
-from sitl.summary import describe, t975
 
 SMALL = ["--runs", "3", "--horizon", "200", "--workers", "1"]
 
@@ -82,7 +82,7 @@ def test_same_seed_same_numbers_whatever_the_worker_count(tmp_path: Path) -> Non
 
 def test_rank_overrides_the_scenario_and_changes_the_decentralized_numbers(tmp_path: Path, capsys) -> None:
     from agentd.model.mission import Rank
-    from sitl.experiment import scenario_problem
+    from sitl.batch.experiment import scenario_problem
 
     mission = str(Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml")
     assert scenario_problem(mission, 0)[1].rank is Rank.RATE  # the shipped example asks for it

@@ -27,9 +27,9 @@ from pathlib import Path
 import pytest
 
 from agentd.model.template import load_mission
-from sitl.fieldrun import double_commitments, longest_gap, measure, own_observations, statuses, wait_flying
 from sitl.fleet import Fleet
-from sitl.netns import GCS, Netns
+from sitl.fleet.fieldrun import double_commitments, longest_gap, measure, own_observations, statuses, wait_flying
+from sitl.fleet.netns import GCS, Netns
 
 pytestmark = [pytest.mark.field_links, pytest.mark.fleet,
               pytest.mark.skipif(os.geteuid() != 0, reason="network namespaces need root")]

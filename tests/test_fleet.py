@@ -27,8 +27,8 @@ from shapely.geometry import LineString, Polygon
 from agentd.geo import enu_to_geo, geo_to_enu
 from agentd.security import generate_keypair
 from agentd.model.template import load_mission
-from sitl.fieldrun import commitment_intervals
 from sitl.fleet import Fleet, query_status
+from sitl.fleet.fieldrun import commitment_intervals
 from sitl.testing import MavClient, wait_until
 
 pytestmark = pytest.mark.fleet

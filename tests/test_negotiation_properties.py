@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from agentd.model.problem import FreeSpace, Problem
 from sitl.batch import DsaStrategy, LinkModel, simulate
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 links = st.builds(
     LinkModel,

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from sitl.fleet import Fleet
-from sitl.netns import GCS, Netns, available
+from sitl.fleet.netns import GCS, Netns, available
 from sitl.testing import wait_until
 
 pytestmark = [pytest.mark.netns,

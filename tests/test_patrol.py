@@ -16,7 +16,7 @@ from agentd.negotiation.base import Proposal
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.patrol import Start, plan_patrol, predicted_cost, structure, eci_rate
 from sitl.batch import LinkModel, NegotiatorStrategy, simulate
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 
 def paper_problem(seed: int = 0) -> Problem:

@@ -11,7 +11,7 @@ from agentd.model.mission import FuelConfig
 from agentd.model.problem import FreeSpace, Problem
 from agentd.planning.itinerary import VehicleSituation, Visit
 from agentd.planning.micro import PlanRequest, best_plan, library, plan
-from sitl.scenarios import paper_mission
+from sitl.batch.scenarios import paper_mission
 
 
 def request(problem: Problem, **kw) -> PlanRequest:

@@ -8,8 +8,8 @@ import pytest
 
 from agentd.model.problem import FreeSpace, Problem
 from sitl import batch
-from sitl.progress import Progress, StepProgress
-from sitl.scenarios import paper_mission
+from sitl.batch.progress import Progress, StepProgress
+from sitl.batch.scenarios import paper_mission
 
 
 class FakeClock:

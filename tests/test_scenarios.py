@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from agentd.model.problem import FreeSpace, Problem
-from sitl.baselines import TspCycleStrategy
-from sitl.experiment import SCENARIOS, main
-from sitl.scenarios import CLUSTER_SIDE, PAPER_P_E, clustered_mission, paper_mission, priority_mission
+from sitl.batch.baselines import TspCycleStrategy
+from sitl.batch.experiment import SCENARIOS, main
+from sitl.batch.scenarios import CLUSTER_SIDE, PAPER_P_E, clustered_mission, paper_mission, priority_mission
 
 
 @pytest.mark.parametrize("make", [paper_mission, priority_mission, clustered_mission])

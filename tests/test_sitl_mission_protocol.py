@@ -7,9 +7,9 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.mission_protocol import _TRANSITIONS, Event, MissionProtocol, State, Timing
 from sitl.testing import wire
-from sitl.vehicle_items import check_item
+from sitl.vehicle.items import check_item
+from sitl.vehicle.mission_protocol import _TRANSITIONS, Event, MissionProtocol, State, Timing
 
 SYS = 7
 GCS = ("127.0.0.1", 1111)

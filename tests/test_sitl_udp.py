@@ -206,7 +206,7 @@ def test_system_id_and_gcs_port_are_configurable(extra):
 def test_mission_file_gives_origin_home_speed_altitude_and_fuel():
     from pathlib import Path
 
-    from sitl.vehicle_cli import build_parser, config_from_args
+    from sitl.vehicle.cli import build_parser, config_from_args
 
     example = Path(__file__).resolve().parent.parent / "deploy" / "missions" / "example.yaml"
     parser = build_parser()

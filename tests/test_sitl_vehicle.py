@@ -10,10 +10,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.geo import enu_to_geo, to_e7
 from agentd.model.mission import GeoOrigin
-from sitl.px4_modes import FlightMode
 from sitl.testing import encode, wire
 from sitl.vehicle import Faults, Vehicle, VehicleConfig
-from sitl.vehicle_flight import FlightConfig, Landed
+from sitl.vehicle.flight import FlightConfig, Landed
+from sitl.vehicle.px4_modes import FlightMode
 
 SYS = 4
 GCS = ("127.0.0.1", 5000)

@@ -13,7 +13,7 @@ commitment filter lets a negotiation change what any vehicle does.
 ``epoch="periodic"`` negotiates every ``epoch_s`` instead. Everything random
 comes from the seed, so a seed reproduces a run exactly.
 
-With a ``sitl.timeline.Timeline`` the mission changes at scheduled steps: the
+With a ``sitl.batch.timeline.Timeline`` the mission changes at scheduled steps: the
 simulator carries its state over to the new problem by target id, drops lost
 vehicles, starts joining ones at home, calls ``strategy.reconfigure`` and
 takes a decision at that step; the log then numbers targets by the timeline's
@@ -35,8 +35,8 @@ from agentd.negotiation.dsa import Done, Negotiator, Plan, Proposal, Send
 from agentd.planning.central import plan_fleet
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.planning.micro import best_plan
+from sitl.batch.timeline import Revision, Timeline, static_timeline
 from sitl.kinematics import advance
-from sitl.timeline import Revision, Timeline, static_timeline
 
 
 class Strategy(Protocol):

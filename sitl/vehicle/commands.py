@@ -16,12 +16,12 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.px4_modes import FlightMode, from_main_sub
-from sitl.vehicle_flight import Landed
-from sitl.vehicle_telemetry import BUILDERS
+from sitl.vehicle.flight import Landed
+from sitl.vehicle.px4_modes import FlightMode, from_main_sub
+from sitl.vehicle.telemetry import BUILDERS
 
 if TYPE_CHECKING:
-    from sitl.vehicle import Vehicle
+    from sitl.vehicle.vehicle import Vehicle
 
 Outgoing = tuple[mavlink.MAVLink_message, Hashable | None]
 

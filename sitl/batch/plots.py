@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
 import numpy as np  # noqa: E402
 
 from agentd.model.metrics import last_observed, observation_times  # noqa: E402
-from sitl.summary import PAPER  # noqa: E402
+from sitl.batch.summary import PAPER  # noqa: E402
 
 _STEPS = (("t_exp", "t_exp"), ("idle_worst", "idle_worst"))
 _ECI = (("eci_mean", "mean ECI"), ("eci_worst", "ECI_worst"))

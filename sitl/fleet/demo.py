@@ -20,9 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-from sitl.fleet import Fleet, query_status
+from sitl.fleet.launcher import Fleet, query_status
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MISSION = ROOT / "deploy" / "missions" / "example.yaml"
 NFZ = "300,430 380,430 380,470 300,470"
 
@@ -62,7 +62,7 @@ def _serve(stack: contextlib.ExitStack, fleet: Fleet, listen: str, keys: Path, o
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="sitl.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="sitl.fleet.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, default=75.0, help="wall seconds of flight (default 75)")
     p.add_argument("--speedup", type=float, default=5.0, help="mission seconds per wall second (default 5)")
     p.add_argument("--out", type=Path, default=ROOT / "out" / "demo", help="where the report, map and logs go")

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from sitl.fleet import Fleet, query_status
+from sitl.fleet.launcher import Fleet, query_status
 
 COMMIT = re.compile(r"commitment\.(start|end) target=(\S+) t=([0-9.]+)")
 VIOLATION = "timing.assumption_violated"

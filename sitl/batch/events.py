@@ -7,7 +7,7 @@ changing per target, priorities swapped. Events are written in a short text
 syntax, ``KIND@WHEN[:ARG[:ARG]]`` (``lost@0.3``, ``add@0.4:25%``,
 ``nfz@0.3``; docs/MODEL.md has the grammar), or as a YAML/JSON list of
 mappings or of such strings. What an event does to a mission, and the random
-choices it makes from the run's seed, live in ``sitl.timeline``. ``PRESETS``
+choices it makes from the run's seed, live in ``sitl.batch.timeline``. ``PRESETS``
 names the issue's four dynamic scenarios (and two more), appended to a base
 scenario's name: ``priority+lost``.
 """
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Literal
 
 from agentd.model.mission import Point, Polygon
-from sitl.errors import ScenarioError
+from sitl.batch.errors import ScenarioError
 
 MAX_EVENTS = 100  # per scenario
 MAX_STEP = 10_000_000

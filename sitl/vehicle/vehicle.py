@@ -9,7 +9,7 @@ seconds (the fleet clock). Anything that must keep a wall-clock rhythm
 so a vehicle at 10x still sends HEARTBEAT once per wall second and still
 gives a ground station 250 ms of wall time to answer.
 
-Nothing here touches a socket or a clock: ``sitl.udp`` does that.
+Nothing here touches a socket or a clock: ``sitl.vehicle.udp`` does that.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.geo import GeoPoint, enu_to_geo
-from sitl import vehicle_commands, vehicle_params
-from sitl.mission_protocol import MESSAGE_TYPES as MISSION_MESSAGES
-from sitl.mission_protocol import MissionProtocol, Timing
-from sitl.px4_modes import FlightMode, decode_custom
-from sitl.vehicle_flight import (CurrentChanged, Flight, FlightConfig, FlightEvent, ItemReached, Landed,
+from sitl.vehicle import commands, params
+from sitl.vehicle.flight import (CurrentChanged, Flight, FlightConfig, FlightEvent, ItemReached, Landed,
                                  MissionComplete, ModeChanged, Touchdown)
-from sitl.vehicle_items import check_item, to_nav
-from sitl.vehicle_telemetry import BUILDERS, DEFAULT_RATES_HZ, Streams
+from sitl.vehicle.items import check_item, to_nav
+from sitl.vehicle.mission_protocol import MESSAGE_TYPES as MISSION_MESSAGES
+from sitl.vehicle.mission_protocol import MissionProtocol, Timing
+from sitl.vehicle.px4_modes import FlightMode, decode_custom
+from sitl.vehicle.telemetry import BUILDERS, DEFAULT_RATES_HZ, Streams
 
 log = logging.getLogger("sitl.vehicle")
 
@@ -301,14 +301,14 @@ def _on_set_current(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: f
 
 
 def _on_command(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: float) -> list[Outgoing]:
-    command = vehicle_commands.from_message(msg, peer)
+    command = commands.from_message(msg, peer)
     key = (command.system, command.component, command.command)
     previous = v._recent_commands.get(key)
     if (command.confirmation > 0 and previous is not None and now - previous[2] <= 3.0 * v.config.speedup
-            and vehicle_commands.same_params(previous[0], command.params)):
+            and commands.same_params(previous[0], command.params)):
         v.counters["command_duplicates"] += 1  # our ACK was lost: say it again, do not do it twice
-        return [vehicle_commands.ack(command, previous[1])]
-    out = vehicle_commands.execute(v, command, now)
+        return [commands.ack(command, previous[1])]
+    out = commands.execute(v, command, now)
     result = out[0][0].result
     v._recent_commands[key] = (command.params, result, now)
     log.debug("command vehicle=%d cmd=%d result=%d", v.config.system_id, command.command, result)
@@ -323,17 +323,17 @@ def _on_set_mode(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: floa
 
 
 def _on_param_list(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: float) -> list[Outgoing]:
-    return [(m, peer) for m in vehicle_params.all_values(v)]
+    return [(m, peer) for m in params.all_values(v)]
 
 
 def _on_param_read(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: float) -> list[Outgoing]:
-    index = vehicle_params.lookup(msg.param_id, int(msg.param_index))
-    return [] if index is None else [(vehicle_params.value_message(v, index), peer)]
+    index = params.lookup(msg.param_id, int(msg.param_index))
+    return [] if index is None else [(params.value_message(v, index), peer)]
 
 
 def _on_param_set(v: Vehicle, msg: mavlink.MAVLink_message, peer: Peer, now: float) -> list[Outgoing]:
-    index = vehicle_params.set_value(v, msg.param_id, msg.param_value)
-    return [] if index is None else [(vehicle_params.value_message(v, index), BROADCAST)]
+    index = params.set_value(v, msg.param_id, msg.param_value)
+    return [] if index is None else [(params.value_message(v, index), BROADCAST)]
 
 
 _Handler = Callable[[Vehicle, mavlink.MAVLink_message, Peer, float], list[Outgoing]]

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import common as mavlink
 
 if TYPE_CHECKING:
-    from sitl.vehicle import Vehicle
+    from sitl.vehicle.vehicle import Vehicle
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -2,7 +2,7 @@
 
 Pure: ``Flight.step(dt)`` integrates ``dt`` seconds of mission time and returns
 what happened (items reached, mode changes, touchdown) as events; the MAVLink
-side (``sitl.vehicle``) turns those into messages. Horizontal motion uses the
+side (``sitl.vehicle.vehicle``) turns those into messages. Horizontal motion uses the
 shared ``sitl.kinematics.PointMass`` (constant cruise speed, fuel burnt per
 metre flown), so the MAVLink vehicle and the batch simulator fly alike.
 Vertical motion is a constant climb/descent rate; a vehicle on the ground
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.kinematics import Point, PointMass, distance
-from sitl.px4_modes import FlightMode
+from sitl.vehicle.px4_modes import FlightMode
 
 _EPS = 1e-9
 

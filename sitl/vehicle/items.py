@@ -19,8 +19,8 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.geo import Origin, geo_to_enu
-from sitl.mission_item import GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem
-from sitl.vehicle_flight import NavItem, NavKind
+from sitl.vehicle.flight import NavItem, NavKind
+from sitl.vehicle.mission_item import GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem
 
 _KIND = {
     mavlink.MAV_CMD_NAV_WAYPOINT: NavKind.GOTO,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from agentd.model.mission import Mission, Point
-from sitl.errors import ScenarioError
+from sitl.batch.errors import ScenarioError
 
 BAND_THICKNESS = 0.05  # of the ROI's extent across the band
 BAND_GAP = 0.15  # of its extent along the band

@@ -10,8 +10,8 @@ order, so the same seed gives the same numbers whatever the worker count.
 
 Dynamic scenarios: a scenario name may carry event presets
 (``priority+lost``) and ``--events`` / ``--events-file`` add scheduled events
-(``sitl.events``); run ``i``'s events are resolved from seed ``seed + i``
-(``sitl.timeline``) and every strategy flies the same schedule. Several
+(``sitl.batch.events``); run ``i``'s events are resolved from seed ``seed + i``
+(``sitl.batch.timeline``) and every strategy flies the same schedule. Several
 scenarios in one command are reported in one table, and the JSON then holds
 one entry per scenario.
 """
@@ -27,15 +27,15 @@ from typing import Any, Callable
 from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
 from agentd.model.mission import Mission, PlannerConfig, Rank
 from agentd.model.problem import FreeSpace, Problem
-from sitl.baselines import GreedyStrategy, TspCycleStrategy
-from sitl.batch import CentralStrategy, DsaStrategy, NegotiatorStrategy, Strategy, simulate
-from sitl.errors import ScenarioError
-from sitl.event_syntax import split_scenario
-from sitl.events import Event
-from sitl.progress import Progress
-from sitl.scenarios import clustered_mission, paper_mission, priority_mission
-from sitl.summary import PAPER, PAPER_EFFICIENCY, summarize_strategy
-from sitl.timeline import build_timeline
+from sitl.batch.baselines import GreedyStrategy, TspCycleStrategy
+from sitl.batch.errors import ScenarioError
+from sitl.batch.event_syntax import split_scenario
+from sitl.batch.events import Event
+from sitl.batch.progress import Progress
+from sitl.batch.scenarios import clustered_mission, paper_mission, priority_mission
+from sitl.batch.simulator import CentralStrategy, DsaStrategy, NegotiatorStrategy, Strategy, simulate
+from sitl.batch.summary import PAPER, PAPER_EFFICIENCY, summarize_strategy
+from sitl.batch.timeline import build_timeline
 
 SCENARIOS: dict[str, Callable[[int], Mission]] = {"paper-5.3": paper_mission, "priority": priority_mission,
                                                   "clustered": clustered_mission}
@@ -59,7 +59,7 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         if not all(isinstance(e, Event) for e in self.events):
-            raise ValueError("events must be sitl.events.Event instances")
+            raise ValueError("events must be sitl.batch.events.Event instances")
         if not is_scenario(self.scenario):
             raise ValueError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
         if self.runs < 1 or self.horizon < 1 or self.max_expansions < 1:
@@ -238,7 +238,7 @@ def run_experiment(config: ExperimentConfig, *, workers: int = 1, trace_first: b
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``sitl experiment SCENARIO... [options]`` (the command line lives in ``sitl.experiment_cli``)."""
-    from sitl.experiment_cli import main as cli_main
+    """``sitl experiment SCENARIO... [options]`` (the command line lives in ``sitl.batch.experiment_cli``)."""
+    from sitl.batch.experiment_cli import main as cli_main
 
     return cli_main(argv)

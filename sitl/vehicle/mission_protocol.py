@@ -50,7 +50,7 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.mission_item import MissionItem, item_from_message
+from sitl.vehicle.mission_item import MissionItem, item_from_message
 
 log = logging.getLogger("sitl.mission")
 

@@ -6,7 +6,7 @@ peers on ``tcp/127.0.0.1:<zenoh_base + i>`` and connects to every lower id
 (so each pair is linked once, peer to peer, no gossip, no router). MAVLink ports are the
 PX4-style defaults derived from the id. Logs go to ``workdir/logs``.
 
-With ``netns`` (a :class:`sitl.netns.Netns` already open) each vehicle's sitl
+With ``netns`` (a :class:`sitl.fleet.netns.Netns` already open) each vehicle's sitl
 and agentd run inside that vehicle's namespace instead: Zenoh listens on the
 namespace's bridge address (port :data:`NETNS_ZENOH_PORT`) and connects to the
 peers' addresses, MAVLink stays on the namespace's own loopback with the
@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from sitl.netns import Netns
+    from sitl.fleet.netns import Netns
 
 NETNS_ZENOH_PORT = 7447
 

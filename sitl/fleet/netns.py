@@ -10,7 +10,7 @@ every address and every iptables rule live in namespaces this object made, and
 ``close()`` (or leaving the ``with``) deletes them, even after a failure.
 
 Per directed link ``a -> b``: a one-way delay (``a``'s OUTPUT to ``b`` goes to
-an NFQUEUE delayer, :mod:`sitl.delayer`, inside ``a``), a loss probability
+an NFQUEUE delayer, :mod:`sitl.fleet.delayer`, inside ``a``), a loss probability
 (``b``'s INPUT from ``a`` dropped with ``-m statistic --mode random``), and a
 cut (``b``'s INPUT from ``a`` dropped). Each change rewrites the affected
 namespaces' filter tables with one ``iptables-restore``.
@@ -231,7 +231,7 @@ class Netns:
             return
         if not delays:
             return
-        proc = subprocess.Popen(self.exec_argv(host, [sys.executable, "-m", "sitl.delayer", "--config", str(path)]),
+        proc = subprocess.Popen(self.exec_argv(host, [sys.executable, "-m", "sitl.fleet.delayer", "--config", str(path)]),
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=dict(os.environ), start_new_session=True)
         self._delayers[host] = proc

@@ -25,7 +25,7 @@ from typing import cast
 from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.clock import Clock
-from sitl.vehicle import Outgoing, Vehicle
+from sitl.vehicle.vehicle import Outgoing, Vehicle
 
 log = logging.getLogger("sitl.udp")
 

@@ -31,7 +31,7 @@ from typing import Mapping, Sequence
 
 from agentd.model.problem import Problem
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
-from sitl.batch import NegotiationStats
+from sitl.batch.simulator import NegotiationStats
 
 _EPS = 1e-9
 

@@ -15,10 +15,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from sitl.errors import ScenarioError
-from sitl.event_syntax import load_events, parse_events, split_scenario
-from sitl.events import PRESETS, Event
-from sitl.experiment import (
+from sitl.batch.errors import ScenarioError
+from sitl.batch.event_syntax import load_events, parse_events, split_scenario
+from sitl.batch.events import PRESETS, Event
+from sitl.batch.experiment import (
     RANKS,
     SCENARIOS,
     STRATEGIES,
@@ -29,9 +29,9 @@ from sitl.experiment import (
     scenario_problem,
     schedule,
 )
-from sitl.progress import Progress
-from sitl.summary import format_scenarios, format_sweep, format_table
-from sitl.timeline import build_timeline
+from sitl.batch.progress import Progress
+from sitl.batch.summary import format_scenarios, format_sweep, format_table
+from sitl.batch.timeline import build_timeline
 
 MAX_SCENARIOS = 50
 
@@ -190,7 +190,7 @@ def _table(configs: list[ExperimentConfig], args: argparse.Namespace, out: Path,
         _write_json(result, paths)
         written = list(map(str, paths))
         if not args.no_plots and trace is not None:
-            from sitl.plots import save_all  # matplotlib only when plots are wanted
+            from sitl.batch.plots import save_all  # matplotlib only when plots are wanted
 
             written += [str(p) for p in save_all(result, trace, out)]
         print(f"\nwrote {', '.join(written)}")

@@ -7,8 +7,8 @@ delay, so they leave in the order they came (TCP sees latency, not
 reordering). The delays live in a JSON file ``{"10.77.3.12": 50.0, ...}`` (ms),
 re-read on SIGHUP, so a harness can change them while the fleet flies.
 
-Started by :class:`sitl.netns.Netns` as
-``ip netns exec NS python -m sitl.delayer --config FILE``; it prints ``ready``
+Started by :class:`sitl.fleet.netns.Netns` as
+``ip netns exec NS python -m sitl.fleet.delayer --config FILE``; it prints ``ready``
 once bound, and on SIGTERM releases every held packet and exits.
 """
 
@@ -85,19 +85,19 @@ class Delayer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl.delayer", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m sitl.fleet.delayer", description=__doc__.splitlines()[0])
     ap.add_argument("--config", type=Path, required=True, help="JSON file of address -> one-way delay (ms)")
     ap.add_argument("--queue", type=int, default=0, help="NFQUEUE number (default 0)")
     args = ap.parse_args(argv)
     try:
         from netfilterqueue import NetfilterQueue
     except ImportError:
-        print("sitl.delayer: the NetfilterQueue package is missing (pip install NetfilterQueue)", file=sys.stderr)
+        print("sitl.fleet.delayer: the NetfilterQueue package is missing (pip install NetfilterQueue)", file=sys.stderr)
         return 1
     try:
         delayer = Delayer(load_delays(args.config))
     except (OSError, ValueError) as e:
-        print(f"sitl.delayer: bad config: {e}", file=sys.stderr)
+        print(f"sitl.fleet.delayer: bad config: {e}", file=sys.stderr)
         return 2
     stop = [False]
 
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             delayer.delays = load_delays(args.config)
         except (OSError, ValueError) as e:  # keep the delays we had: a half-written file must not unset them
-            print(f"sitl.delayer: config not reloaded: {e}", file=sys.stderr, flush=True)
+            print(f"sitl.fleet.delayer: config not reloaded: {e}", file=sys.stderr, flush=True)
 
     def on_term(*_: object) -> None:
         stop[0] = True

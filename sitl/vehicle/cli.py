@@ -12,10 +12,10 @@ import time
 from agentd.clock import FleetClock
 from agentd.errors import MissionError
 from agentd.geo import GeoPoint
-from sitl.px4_modes import FlightMode
-from sitl.udp import run_vehicle
-from sitl.vehicle import Faults, Vehicle, VehicleConfig
-from sitl.vehicle_flight import FlightConfig
+from sitl.vehicle.flight import FlightConfig
+from sitl.vehicle.px4_modes import FlightMode
+from sitl.vehicle.udp import run_vehicle
+from sitl.vehicle.vehicle import Faults, Vehicle, VehicleConfig
 
 log = logging.getLogger("sitl")
 

@@ -14,8 +14,8 @@ from typing import Any, Callable
 
 import yaml
 
-from sitl.errors import ScenarioError
-from sitl.events import (
+from sitl.batch.errors import ScenarioError
+from sitl.batch.events import (
     MAX_EVENTS,
     PRESETS,
     Event,

@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import common as mavlink
 
 from agentd.geo import to_e7
-from sitl.px4_modes import encode
-from sitl.vehicle_flight import Landed
+from sitl.vehicle.flight import Landed
+from sitl.vehicle.px4_modes import encode
 
 if TYPE_CHECKING:
-    from sitl.vehicle import Vehicle
+    from sitl.vehicle.vehicle import Vehicle
 
 Builder = Callable[["Vehicle", float], mavlink.MAVLink_message]
 

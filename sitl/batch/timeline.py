@@ -25,9 +25,9 @@ from agentd.model.eci import EventModel
 from agentd.model.geometry import Geometry
 from agentd.model.mission import NoFlyZone, PiecewiseRate, Point, Target, Threat, Vehicle
 from agentd.model.problem import Problem
-from sitl.band import band
-from sitl.errors import ScenarioError
-from sitl.events import (
+from sitl.batch.band import band
+from sitl.batch.errors import ScenarioError
+from sitl.batch.events import (
     Event,
     PrioritiesSwapped,
     RatesChanged,
