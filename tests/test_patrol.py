@@ -338,3 +338,36 @@ def test_targets_not_observed_yet_count_alike_on_vehicles_that_joined_apart() ->
         n.unobserved = accepted[vid]
     sends = _exchange_epoch(pb, negs, 20, {vid: [accepted[vid]] * pb.n for vid in negs})
     assert sends[1].proposal.plan == sends[2].proposal.plan
+
+
+def test_a_disagreement_that_replanning_does_not_cure_is_replanned_ever_less_often() -> None:
+    """A peer that keeps flying another plan (another copy of the mission, other members in sight): back off."""
+    from agentd.negotiation.patrol import DISAGREE_REPLAN_EPOCHS
+
+    pb = paper_problem(4)
+    neg = PatrolNegotiator(pb, 1, align=2)
+    epochs = 40 * DISAGREE_REPLAN_EPOCHS
+    for epoch in range(epochs):
+        neg.begin(epoch=epoch, now=epoch, situation=VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0),
+                  previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
+        odd = Proposal(vehicle=2, epoch=epoch, round=1, itinerary=Itinerary(vehicle=2), plan=12345)
+        neg.on_proposals([odd], alive=frozenset({1, 2}))
+    # without the back-off: one re-plan every DISAGREE_REPLAN_EPOCHS (40); with it: 10, 20, 40, 80, 160, 160 ...
+    assert 3 <= neg.disagreement_replans <= 6, neg.disagreement_replans
+    assert neg.disagreements == epochs
+
+
+def test_joining_a_slot_does_not_begin_with_the_target_just_observed() -> None:
+    """After a re-plan a vehicle sitting on a target it has just observed starts its slot with the next one."""
+    pb = paper_problem(4)
+    negs, cycle = _shared_route_pair(pb)
+    neg = negs[1]
+    route = neg.plan.groups[0].route
+    k = route[0]
+    now = 3 * cycle
+    seen = [0] * pb.n
+    seen[k] = now - 1  # observed a step ago, by this vehicle, which still sits on it
+    send = neg.begin(epoch=now, now=now, situation=VehicleSituation(vehicle=1, position=pb.positions[k], fuel=100.0,
+                                                                    at_target=k),
+                     previous=None, last_obs=seen, alive=frozenset({1}))
+    assert send.proposal.itinerary.visits and send.proposal.itinerary.visits[0].target != k

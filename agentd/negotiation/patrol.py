@@ -132,6 +132,7 @@ class PatrolNegotiator:
         self.plan_digest: int | None = None  # digest of the inputs of the plan I fly (or am building)
         self._disagree_from: int | None = None  # first epoch of the current run of epochs with a disagreeing peer
         self._forced_at = -DISAGREE_REPLAN_EPOCHS
+        self._replan_gap = DISAGREE_REPLAN_EPOCHS  # epochs between re-plans for a disagreement (doubles if uncured)
         self.disagreements = 0  # epochs in which a peer heard announced another plan
         self.disagreement_replans = 0  # plans dropped because peers kept announcing other plans
         self.stale_plans = 0  # plans dropped because a target waited far past its planned gap
@@ -213,19 +214,29 @@ class PatrolNegotiator:
         return tuple(0 if never is not None and t <= never else t for t in settled)
 
     def _note_digests(self, heard: Iterable[Proposal]) -> None:
-        """Count epochs in which a peer heard flies another plan; if it goes on, plan again (all at once)."""
+        """Count epochs in which a peer heard flies another plan; if it goes on, plan again (all at once).
+
+        An epoch with no digest heard (proposals lost) neither breaks nor
+        extends a run. A disagreement that re-planning does not cure (a peer
+        that sees other members over an asymmetric link, a peer flying another
+        copy of the mission) is re-planned ever less often: the gap doubles up
+        to 16 x ``DISAGREE_REPLAN_EPOCHS``, back to 1 x once the plans agree.
+        """
         mine = self.plan_digest
-        odd = any(p.vehicle != self.vehicle and p.epoch == self._epoch and p.plan is not None and mine is not None
-                  and p.plan != mine for p in heard)
-        if not odd:
-            self._disagree_from = None
+        digests = [p.plan for p in heard if p.vehicle != self.vehicle and p.epoch == self._epoch and p.plan is not None]
+        if mine is None or not digests:
+            return
+        if all(d == mine for d in digests):
+            self._disagree_from, self._replan_gap = None, DISAGREE_REPLAN_EPOCHS
             return
         self.disagreements += 1
         if self._disagree_from is None:
             self._disagree_from = self._epoch
         if (self._epoch - self._disagree_from + 1 >= DISAGREE_EPOCHS
-                and self._epoch - self._forced_at >= DISAGREE_REPLAN_EPOCHS):
+                and self._epoch - self._forced_at >= self._replan_gap):
             self.plan_key = None  # the next aligned epoch rebuilds it, from what we know alike by then
+            if self._epoch - self._forced_at < 2 * self._replan_gap:  # the last one did not cure it
+                self._replan_gap = min(16 * DISAGREE_REPLAN_EPOCHS, 2 * self._replan_gap)
             self._forced_at = self._epoch
             self._disagree_from = None
             self.disagreement_replans += 1
@@ -367,6 +378,9 @@ class PatrolNegotiator:
             return None
         start = self._start(self.vehicle, now, situation)
         nxt = next_visit(self.problem, self.plan, start, after=self._pos, slack=self.slack)
+        if nxt is not None and self._pos is None and start.at == nxt[1] and self._just_seen(nxt[1], now):
+            # joining my slot on the target I sit on, just observed: begin with the one after it instead
+            nxt = next_visit(self.problem, self.plan, start, after=nxt[0], slack=self.slack) or nxt
         if nxt is not None and self._pos is not None:
             slot = self.plan.slot(self.vehicle)
             period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
@@ -376,6 +390,10 @@ class PatrolNegotiator:
             if nxt[2] - (start.ready + travel + self.problem.t_obs) > period:  # would wait over a slot period: rejoin
                 nxt = next_visit(self.problem, self.plan, start, after=None, slack=self.slack)
         return nxt
+
+    def _just_seen(self, k: int, now: int) -> bool:
+        """Target ``k`` was observed less than half a slot period ago (by anyone)."""
+        return k < len(self._obs) and now - self._obs[k] < self._separation()
 
     def _heard(self, received: Iterable[Proposal]) -> set[int]:
         heard: set[int] = set()
