@@ -133,8 +133,6 @@ def test_50_ms_one_way_delay(links: tuple[Netns, Fleet]) -> None:
     check_window(fleet)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 8 open: plans rebuilt from slightly different knowledge over a "
-                   "100 ms link can leave a target to nobody for longer than the bound (seen 1 run in 3)")
 def test_100_ms_one_way_delay(links: tuple[Netns, Fleet]) -> None:
     net, fleet = links
     net.set_links(delay_ms=100, among=VEHICLES)
@@ -147,8 +145,6 @@ def test_10_percent_loss_and_50_ms(links: tuple[Netns, Fleet]) -> None:
     check_window(fleet)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 8 open: right after a heal a vehicle can take a target a peer across "
-                   "the old cut still holds, before that peer's proposals reach it (seen 2 runs in 5)")
 def test_partition_2_2_then_heal(links: tuple[Netns, Fleet]) -> None:
     """Each half keeps observing on its own; after the heal, no double commitment once the halves have met."""
     net, fleet = links
