@@ -281,8 +281,11 @@ class NegotiationDriver:
             for vid in gone & set(self.negotiator.known):
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
+        stale = getattr(self.negotiator, "stale_plans", 0)
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
                                        alive=alive, peers=peers)
+        if getattr(self.negotiator, "stale_plans", 0) > stale:
+            log.info("patrol.plan_stale epoch=%d (a target waited far past its planned gap: planning again)", epoch)
         exchanges = self.negotiator.exchanges
         while True:
             if isinstance(action, Send):

@@ -54,6 +54,7 @@ from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
 
 
 STALE_FACTOR = 2.5  # a target unobserved this many times its planned gap means the plans disagree
+STALE_SLACK_STEPS = 30  # ... and at least this many steps past it (short gaps of a dense fleet are noisy)
 REJOIN_WAIT_EPOCHS = 3  # a peer back in sight: take nothing new until its proposal arrived, at most this long
 DISAGREE_EPOCHS = 3  # a peer announcing another plan this many epochs in a row: plan again together
 DISAGREE_REPLAN_EPOCHS = 10  # ... at most once per this many epochs
@@ -319,15 +320,21 @@ class PatrolNegotiator:
         joiner) can leave a target to a vehicle that believes another has it.
         Every vehicle sees the same observations, so they all notice at about
         the same epoch and rebuild from what they now know alike. At most once
-        per ``STALE_FACTOR`` x the longest planned gap.
+        per ``STALE_FACTOR`` x the longest planned gap. A gap is stale past
+        ``max(STALE_FACTOR x gap, gap + STALE_SLACK_STEPS)``: 16 vehicles on 8
+        targets plan gaps of about 6 s, which real flight (epochs, uploads)
+        overruns by that much at random; 2.5 x alone re-planned every 16 s.
         """
         if self.plan is None or not self._gaps:
             return
-        longest = max(self._gaps.values())
-        if now - self._installed_at < STALE_FACTOR * longest:
+
+        def stale(gap: float) -> float:
+            return max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS)
+
+        if now - self._installed_at < stale(max(self._gaps.values())):
             return
         for k, gap in self._gaps.items():
-            if k < len(last_obs) and now - last_obs[k] > STALE_FACTOR * gap:
+            if k < len(last_obs) and now - last_obs[k] > stale(gap):
                 self.plan_key = None  # the next aligned epoch rebuilds it
                 self.stale_plans += 1
                 return
