@@ -25,7 +25,7 @@ from agentd import wire
 from agentd.transport.keys import Keys
 from agentd.transport.zenoh_transport import ZenohTransport, make_config
 from gcs.logs import read_observations
-from sitl.fleet import Fleet, query_status
+from sitl.fleet import Fleet, listen_states, query_status
 from sitl.testing import wait_until
 
 pytestmark = pytest.mark.fleet
@@ -122,20 +122,7 @@ def test_a_daemon_with_a_position_before_its_first_epoch_publishes_its_state(tmp
     fleet.start_sitl(1)
     fleet.start_agent(1, with_mission=False)  # no mission: no epoch ever ticks, the position comes from telemetry
     try:
-        heard: list[wire.VehicleState] = []
-
-        async def listen() -> None:
-            t = await ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[fleet.endpoint(1)]))
-            sub = t.subscribe(Keys(fleet.fleet).state(1), lambda key, payload: heard.append(wire.decode(payload)))
-            try:
-                deadline = time.monotonic() + 30
-                while time.monotonic() < deadline and len(heard) < 3:
-                    await asyncio.sleep(0.2)
-            finally:
-                sub.close()
-                await t.close()
-
-        asyncio.run(listen())
+        heard = asyncio.run(listen_states(fleet, 1, enough=lambda h: len(h) >= 3, timeout=30))
         assert len(heard) >= 3 and all(s.revision is None and s.epoch == 0 for s in heard), heard
         st = statuses(fleet)[1]
         assert st["counters"]["loop_restarts"] == 0 and st["epoch"] == -1, st

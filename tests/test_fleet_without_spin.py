@@ -14,15 +14,11 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from agentd import wire
-from agentd.transport.keys import Keys
-from agentd.transport.zenoh_transport import ZenohTransport, make_config
-from sitl.fleet import Fleet, query_status
+from sitl.fleet import Fleet, listen_states, query_status
 from sitl.testing import wait_until
 
 pytestmark = pytest.mark.fleet
@@ -39,20 +35,8 @@ def test_agentd_boots_and_flies_with_spin_and_gcc_hidden(tmp_path: Path, monkeyp
     fleet.start_sitl(1)
     fleet.start_agent(1)
     try:
-        heard: list[wire.VehicleState] = []
-
-        async def listen() -> None:
-            t = await ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[fleet.endpoint(1)]))
-            sub = t.subscribe(Keys(fleet.fleet).state(1), lambda key, payload: heard.append(wire.decode(payload)))
-            try:
-                deadline = time.monotonic() + 40
-                while time.monotonic() < deadline and not any(s.revision is not None for s in heard):
-                    await asyncio.sleep(0.2)
-            finally:
-                sub.close()
-                await t.close()
-
-        asyncio.run(listen())
+        heard = asyncio.run(listen_states(fleet, 1, enough=lambda h: any(s.revision is not None for s in h),
+                                          timeout=40))
         assert any(s.revision == 1 for s in heard), heard[-3:]
         st = wait_until(lambda: (s := asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})).get("committed") and s, 40)
         assert st and st["mission"] == "example" and st["committed"], st

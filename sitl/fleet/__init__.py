@@ -6,6 +6,6 @@ records; ``netns`` puts every vehicle in its own network namespace with delay,
 loss and cuts between them, the delay applied by ``delayer``.
 """
 
-from sitl.fleet.launcher import Fleet, free_port_base, free_udp_ports, query_status
+from sitl.fleet.launcher import Fleet, free_port_base, free_udp_ports, listen_states, query_status
 
-__all__ = ["Fleet", "free_port_base", "free_udp_ports", "query_status"]
+__all__ = ["Fleet", "free_port_base", "free_udp_ports", "listen_states", "query_status"]

@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 if TYPE_CHECKING:
     from sitl.fleet.netns import Netns
@@ -210,6 +210,26 @@ async def query_status(fleet: "Fleet", *, timeout: float = 1.0) -> dict[int, dic
         if isinstance(msg, wire.StatusReply):
             out[msg.vehicle] = msg.status
     return out
+
+
+async def listen_states(fleet: "Fleet", vehicle: int, *, enough: Callable[[list[Any]], bool],
+                        timeout: float) -> list[Any]:
+    """The states ``vehicle`` publishes, heard by a fresh peer session until ``enough(heard)`` or ``timeout`` s."""
+    from agentd import wire
+    from agentd.transport.keys import Keys
+    from agentd.transport.zenoh_transport import ZenohTransport, make_config
+
+    heard: list[Any] = []
+    transport = await ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[fleet.endpoint(vehicle)]))
+    sub = transport.subscribe(Keys(fleet.fleet).state(vehicle), lambda key, payload: heard.append(wire.decode(payload)))
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not enough(heard):
+            await asyncio.sleep(0.2)
+    finally:
+        sub.close()
+        await transport.close()
+    return heard
 
 
 def _query_status_netns(fleet: "Fleet", timeout: float) -> dict[int, dict]:  # type: ignore[type-arg]
