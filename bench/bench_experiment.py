@@ -14,13 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 from sitl.batch.experiment import STRATEGIES, ExperimentConfig, run_experiment
 from sitl.batch.progress import Progress
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_S = 120.0
@@ -76,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         "config": {"scenario": "paper-5.3", "runs": args.runs, "horizon": args.horizon, "workers": args.workers},
         "timings": report,
         "target": {"planners_wall_s": TARGET_S, "pass": planners < TARGET_S},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_before": load_before,
-                    "load_avg_after": os.getloadavg()},
+        "machine": machine(load_before),
     }, indent=1) + "\n")
     print(f"wrote {out}")
     return 0

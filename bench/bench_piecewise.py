@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -38,6 +37,7 @@ from agentd.planning import micro
 from agentd.planning.micro import PlanRequest
 from sitl.batch import simulator
 from sitl.batch.scenarios import paper_mission
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_RATIO = 2.0
@@ -165,8 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                      "values": PIECEWISE.values},
         "rows": rows, "target": {"ratio": TARGET_RATIO, "worst_ratio": worst, "pass": worst <= TARGET_RATIO,
                                   "piecewise_worst_ratio": other},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_before": load_before,
-                    "load_avg_after": os.getloadavg()},
+        "machine": machine(load_before),
     }, indent=1) + "\n")
     print(f"wrote {out}")
     return 0

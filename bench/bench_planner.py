@@ -25,7 +25,6 @@ import argparse
 import gc
 import json
 import os
-import platform
 import random
 import sys
 import time
@@ -39,6 +38,7 @@ from agentd.planning import central, micro
 from agentd.planning.micro import PlanRequest, best_plan, plan
 from sitl.batch import simulator
 from sitl.batch.scenarios import paper_mission
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_P99_MS = 5.0
@@ -174,8 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                      "committed_fraction": committed / len(sample), "seeds": args.seeds, "horizon": args.horizon},
         "workloads": report,
         "target": {"p99_ms": TARGET_P99_MS, "worst_p99_ms": worst_p99, "pass": worst_p99 < TARGET_P99_MS},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_before": load_before,
-                    "load_avg_after": os.getloadavg()},
+        "machine": machine(load_before),
     }, indent=1) + "\n")
     print(f"\nworst p99 of one best_plan call: {worst_p99:.3f} ms (target < {TARGET_P99_MS} ms: "
           f"{'PASS' if worst_p99 < TARGET_P99_MS else 'FAIL'}); load average {load_before[0]:.2f} before, "

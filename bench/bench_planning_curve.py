@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from agentd.planning import micro
 from agentd.planning.micro import PlanRequest
 from sitl.batch import simulator
 from sitl.batch.scenarios import paper_mission
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -126,8 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     plot(rows, png)
     out.write_text(json.dumps({"bench": "planning_curve", "horizon": args.horizon, "seeds": args.seeds,
                                "budget_ms": args.budget_ms, "rows": {str(k): v for k, v in rows.items()},
-                               "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                                           "load_avg_before": load_before, "load_avg_after": os.getloadavg()}},
+                               "machine": machine(load_before)},
                               indent=1) + "\n")
     print(f"load average {load_before[0]:.2f} before, {os.getloadavg()[0]:.2f} after; wrote {out} and {png}")
     return 0

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 from sitl.batch.experiment import STRATEGIES, ExperimentConfig, run_experiment
 from sitl.batch.progress import Progress
 from sitl.batch.summary import eci_ratios
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 STATIC = ("paper-5.3", "priority", "clustered")
@@ -112,8 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                    "workers": args.workers, "strategies": list(strategies)},
         "scenarios": summary,
         "wall_s": wall,
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_before": load_before,
-                    "load_avg_after": os.getloadavg()},
+        "machine": machine(load_before),
     }, indent=1, allow_nan=False) + "\n")
     print(f"wrote {out}")
     return 0

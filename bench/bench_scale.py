@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -37,6 +36,7 @@ from agentd.model.template import load_mission
 from sitl import batch
 from sitl.batch.baselines import TspCycleStrategy
 from sitl.batch.progress import Progress, StepProgress
+from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -139,8 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         before = {"decentralized": "116 (with set-up)", "tsp": "46 (with set-up)"}.get(name, "-")
         print(f"{name + ', 1000-step run (s)':44s} {before:>18s} {row['wall_s']:10.1f} "
               f"{'<= 30' if name == 'decentralized' else '-':>8s}")
-    report["machine"] = {"python": platform.python_version(), "cpus": os.cpu_count(), "load_avg_before": load_before,
-                         "load_avg_after": os.getloadavg()}
+    report["machine"] = machine(load_before)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=1) + "\n")
