@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 
 import msgpack
 import pytest
@@ -256,6 +257,15 @@ def test_one_field_replaced_by_anything(msg, field, value):
 def test_implausible_values_are_refused_at_construction(build, fragment):
     with pytest.raises(ValueError, match=fragment.replace("[", r"\[")):
         build()
+
+
+def test_mission_times_of_a_fleet_on_utc_are_plausible():
+    """With ``--clock-epoch 0`` (a real fleet on GPS-disciplined UTC) mission time is the UNIX time: accepted."""
+    now = time.time()
+    assert proposal(sent_at=now, itinerary=(Visit(target="t4", eta=now + 60.0),)).sent_at == now
+    assert Observation(vehicle=3, target="t1", t=now, seq=1).t == now
+    assert state(t=now * 5).t == now * 5  # and a SITL fleet at x5 on that clock
+    assert decode(encode(state(t=now))).t == now
 
 
 def test_a_negative_eta_is_refused_at_decode_with_a_reason():
