@@ -262,14 +262,18 @@ def test_a_peer_back_in_sight_is_heard_before_a_new_commitment() -> None:
 
 
 def _exchange_epoch(pb: Problem, negs: dict[int, PatrolNegotiator], epoch: int, obs: dict[int, list[int]],
-                    together: bool = True) -> dict:
-    """One epoch of vehicles sitting at home; ``together``: they see and hear each other, else each is alone."""
+                    together: bool = True, peers: dict[int, dict[int, VehicleSituation]] | None = None) -> dict:
+    """One epoch of vehicles sitting at home; ``together``: they see and hear each other, else each is alone.
+
+    ``peers``: per vehicle, what it believes of its peers' situations (default: nothing beyond their homes).
+    """
     def alive(vid: int) -> frozenset[int]:
         return frozenset(negs) if together else frozenset({vid})
 
     sends = {vid: n.begin(epoch=epoch, now=epoch, situation=VehicleSituation(vehicle=vid, position=pb.homes[vid],
                                                                              fuel=100.0),
-                          previous=None, last_obs=obs[vid], alive=alive(vid)) for vid, n in negs.items()}
+                          previous=None, last_obs=obs[vid], alive=alive(vid), peers=(peers or {}).get(vid))
+             for vid, n in negs.items()}
     for vid, n in negs.items():
         n.on_proposals([s.proposal for v, s in sends.items() if v != vid and together], alive=alive(vid))
     return sends
@@ -283,10 +287,9 @@ def test_an_observation_still_in_flight_does_not_split_the_plans() -> None:
         _exchange_epoch(pb, negs, 8, {1: [0] * pb.n, 2: [0] * pb.n}, together=False)
         seen = [0] * pb.n
         seen[3] = 9  # observed at step 9: vehicle 1 knows at once, vehicle 2 a link delay later
-        sends = _exchange_epoch(pb, negs, 10, {1: seen, 2: [0] * pb.n})  # they meet: a plan for both
-        digests = {vid: s.proposal.plan for vid, s in sends.items()}
-        assert None not in digests.values()
-        assert (digests[1] == digests[2]) is agree, (lag, digests)
+        _exchange_epoch(pb, negs, 10, {1: seen, 2: [0] * pb.n})  # they meet: a plan for both
+        planned = {vid: n.plan_inputs.last_obs for vid, n in negs.items()}
+        assert (planned[1] == planned[2]) is agree, (lag, planned)
 
 
 def test_peers_announcing_other_plans_plan_again_together() -> None:
@@ -295,13 +298,13 @@ def test_peers_announcing_other_plans_plan_again_together() -> None:
 
     pb = paper_problem(4)
     negs = {vid: PatrolNegotiator(pb, vid, align=2) for vid in (1, 2)}
-    seen = [0] * pb.n
-    seen[3] = 1
-    first = _exchange_epoch(pb, negs, 2, {1: seen, 2: [0] * pb.n})  # 2 had not heard of the observation yet
+    obs = {1: [0] * pb.n, 2: [0] * pb.n}
+    stale_view = {2: {1: VehicleSituation(vehicle=1, position=pb.positions[3], fuel=100.0)}}  # 2's view of 1: old
+    first = _exchange_epoch(pb, negs, 2, obs, peers=stale_view)
     assert first[1].proposal.plan != first[2].proposal.plan
     epoch, digests = 3, []
     while epoch < 3 + 2 * DISAGREE_EPOCHS:  # from now on both know it alike
-        sends = _exchange_epoch(pb, negs, epoch, {1: seen, 2: seen})
+        sends = _exchange_epoch(pb, negs, epoch, obs)
         digests.append((epoch, sends[1].proposal.plan == sends[2].proposal.plan))
         epoch += 1
     assert digests[-1][1], digests  # they agree again
@@ -336,8 +339,8 @@ def test_targets_not_observed_yet_count_alike_on_vehicles_that_joined_apart() ->
     accepted = {1: 10, 2: 13}  # vehicle 2 got the mission 3 s later
     for vid, n in negs.items():
         n.unobserved = accepted[vid]
-    sends = _exchange_epoch(pb, negs, 20, {vid: [accepted[vid]] * pb.n for vid in negs})
-    assert sends[1].proposal.plan == sends[2].proposal.plan
+    _exchange_epoch(pb, negs, 20, {vid: [accepted[vid]] * pb.n for vid in negs})
+    assert negs[1].plan_inputs.last_obs == negs[2].plan_inputs.last_obs
 
 
 def test_a_disagreement_that_replanning_does_not_cure_is_replanned_ever_less_often() -> None:

@@ -80,9 +80,16 @@ Builder = Callable[[Problem, PlanInputs], PatrolPlan]
 
 
 def digest(inputs: PlanInputs) -> int:
-    """A 32-bit digest of ``inputs``, the same on every vehicle for the same inputs (announced in proposals)."""
+    """A 32-bit digest of the plan's structure inputs, the same on every vehicle for the same ones (in proposals).
+
+    Members, rates, starts, instant and margin, not the observations: those
+    differ after a partition (each half saw only its own) until every target
+    has been observed again, and no re-plan can make them agree sooner; a
+    digest over them made the healed halves re-plan (and rejoin their slots)
+    over and over, which starved a target past the field-link bound.
+    """
     starts = tuple((v, s.ready, s.at, s.steps_to) for v, s in sorted(inputs.starts.items()))
-    text = repr((inputs.key, inputs.now, starts, inputs.last_obs, inputs.margin))
+    text = repr((inputs.key, inputs.now, starts, inputs.margin))
     return zlib.crc32(text.encode())
 
 
@@ -130,7 +137,8 @@ class PatrolNegotiator:
         self._rejoined: dict[int, int] = {}  # epoch each peer in sight came (back) into sight
         self._obs: list[int] = []  # each target's last observation as seen at the last epoch
         self._obs_before: list[int] = []  # ... and the one before it
-        self.plan_digest: int | None = None  # digest of the inputs of the plan I fly (or am building)
+        self.plan_inputs: PlanInputs | None = None  # the inputs of the plan I fly (or am building)
+        self.plan_digest: int | None = None  # ... and their digest
         self._disagree_from: int | None = None  # first epoch of the current run of epochs with a disagreeing peer
         self._forced_at = -DISAGREE_REPLAN_EPOCHS
         self._replan_gap = DISAGREE_REPLAN_EPOCHS  # epochs between re-plans for a disagreement (doubles if uncured)
@@ -186,7 +194,7 @@ class PatrolNegotiator:
         mine = situation if situation.committed is not None else views.get(self.vehicle, situation)
         starts = {v: self._start(v, now, mine if v == self.vehicle else views.get(v)) for v in members}
         inputs = PlanInputs(key=key, now=now, starts=starts, last_obs=self._settled_obs(now), margin=self.margin)
-        self.plan_digest = digest(inputs)
+        self.plan_inputs, self.plan_digest = inputs, digest(inputs)
         if self.builder is None:  # the driver builds it; until then I fly the old one, the digest says the new
             self.wanted, self.plan_key = inputs, key
             return
