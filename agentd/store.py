@@ -16,6 +16,14 @@ instant loses nothing already acknowledged:
 
 One daemon per directory: the store holds an exclusive ``flock`` on ``lock``
 while open, and a second ``StateStore`` on the same directory raises.
+
+Writes that the flight loop must not wait for go through :meth:`StateStore.later`:
+one writer thread runs them in submission order. An fsync can take tens of
+milliseconds on a busy disk and hundreds on a companion computer's SD card;
+done on the asyncio loop it held every intention past its budget (seen as
+``timing.assumption_violated`` at 16 daemons on one machine). Every write
+method holds the store's lock, so a direct call and a deferred one never
+interleave; ``close`` waits for the writes already handed over.
 """
 
 from __future__ import annotations
@@ -24,9 +32,11 @@ import fcntl
 import json
 import logging
 import os
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import msgpack  # type: ignore[import-untyped]
 
@@ -127,9 +137,24 @@ class StateStore:
             raise StoreError(f"state directory {self.dir} is in use by another agentd") from None
         self._obs_fd: int | None = None
         self.last_scan: LogScan | None = None  # what the last load of the log found
+        self._lock = threading.RLock()  # one write at a time: a deferred one and a direct one
+        self._writer: ThreadPoolExecutor | None = None  # made on the first ``later``
+
+    def later(self, write: Callable[..., None], *args: Any) -> Future[None]:
+        """Run ``write(*args)`` (one of this store's write methods) on the writer thread, in submission order.
+
+        The future carries its outcome; nothing waits for it unless the caller
+        does (``asyncio.wrap_future``), e.g. before announcing what was written.
+        """
+        if self._writer is None:
+            self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="agentd-store")
+        return self._writer.submit(write, *args)
 
     def close(self) -> None:
-        """Release the directory (the log file and the lock)."""
+        """Release the directory (the log file and the lock), once the deferred writes are done."""
+        if self._writer is not None:
+            self._writer.shutdown(wait=True)
+            self._writer = None
         if self._obs_fd is not None:
             os.close(self._obs_fd)
             self._obs_fd = None
@@ -157,7 +182,8 @@ class StateStore:
         if type(revision) is not int or revision < 0:
             raise ValueError(f"revision must be an integer >= 0, got {revision!r}")
         doc = {"revision": revision, "mission": mission, "envelope": envelope}
-        atomic_write(self.dir / MISSION_FILE, msgpack.packb(doc, use_bin_type=True))
+        with self._lock:
+            atomic_write(self.dir / MISSION_FILE, msgpack.packb(doc, use_bin_type=True))
 
     def load_mission(self) -> StoredMission | None:
         """The last saved mission, or None (none saved, or the file is unreadable: logged)."""
@@ -172,7 +198,9 @@ class StateStore:
             return None
 
     def _save_json(self, name: str, doc: dict[str, Any]) -> None:
-        atomic_write(self.dir / name, json.dumps(doc, sort_keys=True, allow_nan=False).encode() + b"\n")
+        data = json.dumps(doc, sort_keys=True, allow_nan=False).encode() + b"\n"
+        with self._lock:
+            atomic_write(self.dir / name, data)
 
     def _load_json(self, name: str) -> dict[str, Any]:
         data = self._read(name)
@@ -249,24 +277,26 @@ class StateStore:
         """Append one record; when this returns it is on disk (written and fsynced)."""
         line = json.dumps({"vehicle": obs.vehicle, "target": obs.target, "t": obs.t, "seq": obs.seq},
                           separators=(",", ":"), allow_nan=False).encode() + b"\n"
-        fd = self._log_fd()
-        view = memoryview(line)
-        while view:
-            view = view[os.write(fd, view):]
-        os.fsync(fd)
+        with self._lock:
+            fd = self._log_fd()
+            view = memoryview(line)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
 
     def compact_observations(self) -> int:
         """Rewrite the log keeping the latest record per (vehicle, target); returns records kept."""
-        latest: dict[tuple[int, str], Observation] = {}
-        for o in self.load_observations():
-            k = (o.vehicle, o.target)
-            if k not in latest or (o.t, o.seq) >= (latest[k].t, latest[k].seq):
-                latest[k] = o
-        kept = sorted(latest.values(), key=lambda o: (o.t, o.vehicle, o.seq))
-        body = b"".join(json.dumps({"vehicle": o.vehicle, "target": o.target, "t": o.t, "seq": o.seq},
-                                   separators=(",", ":")).encode() + b"\n" for o in kept)
-        if self._obs_fd is not None:
-            os.close(self._obs_fd)
-            self._obs_fd = None
-        atomic_write(self.dir / OBS_FILE, body)
-        return len(kept)
+        with self._lock:
+            latest: dict[tuple[int, str], Observation] = {}
+            for o in self.load_observations():
+                k = (o.vehicle, o.target)
+                if k not in latest or (o.t, o.seq) >= (latest[k].t, latest[k].seq):
+                    latest[k] = o
+            kept = sorted(latest.values(), key=lambda o: (o.t, o.vehicle, o.seq))
+            body = b"".join(json.dumps({"vehicle": o.vehicle, "target": o.target, "t": o.t, "seq": o.seq},
+                                       separators=(",", ":")).encode() + b"\n" for o in kept)
+            if self._obs_fd is not None:
+                os.close(self._obs_fd)
+                self._obs_fd = None
+            atomic_write(self.dir / OBS_FILE, body)
+            return len(kept)

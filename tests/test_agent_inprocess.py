@@ -216,3 +216,49 @@ def test_the_handlers_use_only_their_own_members_and_the_declared_host(module, c
     for name in _members(view.HandlerHost):
         if inspect.isfunction(getattr(view.HandlerHost, name, None)):
             assert inspect.isfunction(getattr(Agent, name, None)), f"the agent lacks {name}"
+
+
+def test_the_loop_never_waits_for_the_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Counters, the replay guard and peers' observations reach the disk from the store's thread, not the loop.
+
+    An fsync on the asyncio loop held every intention past its budget whenever
+    the disk was slow (16 daemons on one machine; an SD card on a companion
+    computer): the daemon must keep flying while the disk catches up.
+    """
+    import os
+    import threading
+
+    verifier = Verifier({}, fleet="demo")
+    keys = Keys("demo")
+    synced: list[str] = []
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append(threading.current_thread().name)
+        real_fsync(fd)
+
+    async def go() -> None:
+        hub = MemoryHub()
+        peer = hub.transport(2)
+        autopilot = FakeAutopilot()
+        agent, store = _agent(tmp_path, hub, verifier, autopilot)
+        reporting = asyncio.create_task(autopilot.report())
+        running = asyncio.create_task(agent.run())
+        try:
+            await until(lambda: agent.driver.counters["epochs"] >= 1, 5.0, what="a first epoch")
+            monkeypatch.setattr(os, "fsync", fsync)  # from here on: steady flight
+            obs = wire.Observation(vehicle=2, target=agent.beliefs.mission.targets[0].id, t=agent.clock.now() - 1.0,
+                                   seq=0)
+            await peer.publish(keys.obs(2), wire.encode(obs))
+            await until(lambda: any(o.vehicle == 2 for o in StateStore.load_observations(store)), 3.0,
+                        what="the peer's observation on disk")
+            await until(lambda: (store.dir / "counters.json").exists(), 4.0, what="the counters saved")
+        finally:
+            agent.stop()
+            await asyncio.wait_for(running, 5.0)
+            reporting.cancel()
+            store.close()
+
+    asyncio.run(asyncio.wait_for(go(), 30.0))
+    assert synced, "nothing was written to disk"
+    assert "MainThread" not in synced, f"fsync on the event loop's thread: {synced}"

@@ -210,3 +210,23 @@ def test_constraints_are_kept_per_mission_revision(tmp_path) -> None:
         store.save_constraints(3, [zone])
         assert store.load_constraints(3) == [zone]
         assert store.load_constraints(4) == []
+
+
+def test_deferred_writes_land_in_order_and_close_waits_for_them(tmp_path) -> None:
+    store = StateStore(tmp_path)
+    futures = [store.later(store.append_observation, obs(i)) for i in range(50)]
+    futures.append(store.later(store.save_counters, {"epochs": 7}))
+    store.close()  # returns once every write handed over is on disk
+    assert all(f.done() and f.exception() is None for f in futures)
+    again = StateStore(tmp_path)
+    assert [o.seq for o in again.load_observations()] == list(range(50))
+    assert again.load_counters() == {"epochs": 7}
+    again.close()
+
+
+def test_a_deferred_write_that_fails_says_so_in_its_future(tmp_path) -> None:
+    store = StateStore(tmp_path)
+    bad = store.later(store.save_counters, {"epochs": float("nan")})  # not JSON: refused, nothing written
+    assert isinstance(bad.exception(timeout=5.0), ValueError)
+    assert store.load_counters() == {}
+    store.close()

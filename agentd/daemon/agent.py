@@ -89,7 +89,8 @@ class Agent(Inbound, Catchup):
         self.queue: asyncio.Queue[Perception] = asyncio.Queue()
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
-                                         "belief_revision_errors": 0, "loop_restarts": 0}
+                                         "belief_revision_errors": 0, "loop_restarts": 0,
+                                         "store_write_errors": 0}
         self.counters.update({k: v for k, v in store.load_counters().items()
                               if k in self.counters or k.startswith(("dropped_", "rejected_"))})  # by-reason counts
         self._obs_seq = 0
@@ -182,14 +183,16 @@ class Agent(Inbound, Catchup):
                 await self.flight.return_home()
             else:
                 await self.flight.hold()
-        self._save_state()
+        await self._save_state()
         for d in self._decls:
             d.close()
         log.info("agent.stopped vehicle=%d", self.vid)
 
-    def _save_state(self) -> None:
-        self.store.save_counters(self.all_counters())
-        self.store.save_replay_guard(self.verifier.export_guard())
+    async def _save_state(self) -> None:
+        """Counters and replay guard to disk, after every write already handed to the store's thread."""
+        await asyncio.gather(self._persist_later("counters", self.store.save_counters, self.all_counters()),
+                             self._persist_later("replay guard", self.store.save_replay_guard,
+                                                 self.verifier.export_guard()))
 
     # ---------------------------------------------------------------- loops
 
@@ -261,9 +264,19 @@ class Agent(Inbound, Catchup):
             self._published = msg
 
     async def _persist_loop(self) -> None:
+        """Every 2 s, counters and replay guard to disk when they changed, on the store's writer thread."""
+        saved: tuple[dict[str, int], dict[str, Any]] | None = None
         while True:
             await asyncio.sleep(2.0)
-            self._save_state()
+            now = (self.all_counters(), self.verifier.export_guard())
+            if now == saved:
+                continue
+            counters, guard = now
+            writes = [self._persist_later("counters", self.store.save_counters, counters)]  # fsync off the loop
+            if saved is None or guard != saved[1]:
+                writes.append(self._persist_later("replay guard", self.store.save_replay_guard, guard))
+            await asyncio.gather(*writes)
+            saved = now
 
     # ---------------------------------------------------------------- what intentions use (view.IntentionView)
 
@@ -512,13 +525,18 @@ class Agent(Inbound, Catchup):
         b.observe(target, t)
         obs = wire.Observation(vehicle=self.vid, target=target, t=t, seq=self._obs_seq)
         self._obs_seq += 1
-        self.store.append_observation(obs)
+        written = self._persist_later("observation", self.store.append_observation, obs)
         it = b.itinerary
         if it is not None and it.committed and it.visits and b.problem is not None and b.problem.ids[it.visits[0].target] == target:
             self._set_itinerary(Itinerary(vehicle=self.vid, visits=it.visits[1:]))
         self.counters["observations_published"] += 1
-        asyncio.get_running_loop().create_task(self.transport.publish(self.keys.obs(self.vid), wire.encode(obs)))
+        asyncio.get_running_loop().create_task(self._announce(obs, written))
         log.info("observation.completed target=%s t=%.1f", target, t)
+
+    async def _announce(self, obs: wire.Observation, written: asyncio.Future[bool]) -> None:
+        """Publish our observation once it is on disk (or its write failed: the fleet must still hear it)."""
+        await written
+        await self.transport.publish(self.keys.obs(self.vid), wire.encode(obs))
 
     async def _publish_proposal(self, p: Proposal) -> None:
         b = self.beliefs

@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from typing import Any, TypeVar
+from typing import Any, Callable, TypeVar
 
 from agentd import wire
 from agentd.daemon import plausibility
@@ -49,6 +49,20 @@ class Inbound(Host):
         if not hasattr(self, "_drop_log"):
             self._drop_log = RateLimitedLog(log)
         self._drop_log.warning(what, reason, str(error))
+
+    def _persist_later(self, what: str, write: Callable[..., None], *args: Any) -> asyncio.Future[bool]:
+        """Hand a store write to its writer thread (never fsync on the loop); the future says whether it landed."""
+        done: asyncio.Future[bool] = asyncio.get_running_loop().create_future()
+
+        def landed(write_future: asyncio.Future[None]) -> None:
+            error = write_future.exception()
+            if error is not None:
+                self.counters["store_write_errors"] += 1
+                log.error("store.write_failed what=%s error=%s", what, error, extra={"event": "store.write_failed"})
+            done.set_result(error is None)
+
+        asyncio.wrap_future(self.store.later(write, *args)).add_done_callback(landed)
+        return done
 
     def _members(self) -> frozenset[int] | None:
         """The vehicle ids of the current mission (None while there is none)."""
@@ -120,7 +134,7 @@ class Inbound(Host):
         if (msg.vehicle, msg.seq) not in self._seen_obs:
             # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
             self._seen_obs.add((msg.vehicle, msg.seq))
-            self.store.append_observation(msg)
+            self._persist_later("peer observation", self.store.append_observation, msg)
             self.queue.put_nowait(PeerObservation(observation=msg))
 
     def _on_state(self, key: str, payload: bytes) -> None:
