@@ -25,6 +25,7 @@ altitudes metres, fuel in the mission's fuel units.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import MISSING, dataclass, fields
@@ -149,11 +150,18 @@ def _sender(v: Any) -> int | str:
 
 
 MAX_ECHO = 64  # peers echoed in one state
+_PAIRS = (tuple, list)
+_NUMBERS = (int, float)  # exactly: a bool is not a number on the wire
 
 
 def _echo_in(v: Any) -> tuple[tuple[int, float, float], ...]:
     if not isinstance(v, (tuple, list)) or len(v) > MAX_ECHO:
         raise ValueError(f"echo must be a list of at most {MAX_ECHO} [vehicle, t, held] triples")
+    # Every peer's state carries up to a fleet's worth of triples, 2 Hz from each peer: check the usual,
+    # valid case without building a name per number; anything else takes the loop below, which names it.
+    if all(type(e) in _PAIRS and len(e) == 3 and type(e[0]) is int and e[0] >= 0 and type(e[1]) in _NUMBERS
+           and type(e[2]) in _NUMBERS and math.isfinite(e[1]) and math.isfinite(e[2]) and e[2] >= 0 for e in v):
+        return tuple((e[0], float(e[1]), float(e[2])) for e in v)
     out = []
     for i, e in enumerate(v):
         if not isinstance(e, (tuple, list)) or len(e) != 3:
@@ -404,7 +412,7 @@ def _to_wire(value: Any) -> Any:
 
 def to_body(msg: Message) -> dict[str, Any]:
     """The body map of ``msg`` as it goes on the wire."""
-    return {f.name: _to_wire(getattr(msg, f.name)) for f in fields(msg)}
+    return {name: _to_wire(getattr(msg, name)) for name in _field_names(type(msg))[0]}
 
 
 def _visits_in(v: Any) -> tuple[Visit, ...]:
@@ -427,6 +435,14 @@ def _pair_in(v: Any) -> tuple[Any, Any]:
 _CONVERT_IN = {"itinerary": _visits_in, "position": _pair_in}
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[list[str], frozenset[str]]:
+    """A message class's wire fields, and those an older sender may leave out (computed once per class)."""
+    names = [f.name for f in fields(cls)]
+    optional = frozenset(f.name for f in fields(cls) if f.default is not MISSING or f.default_factory is not MISSING)
+    return names, optional
+
+
 def from_body(type_: str, body: Any) -> Message:
     """Build the message of ``type_`` from a received body, or raise MessageRejected."""
     cls = MESSAGE_TYPES.get(type_)
@@ -434,8 +450,7 @@ def from_body(type_: str, body: Any) -> Message:
         raise MessageRejected("unknown_type", f"unknown message type {type_!r}")
     if not isinstance(body, dict):
         raise MessageRejected("bad_field", f"{type_}: body must be a map")
-    names = [f.name for f in fields(cls)]
-    optional = {f.name for f in fields(cls) if f.default is not MISSING or f.default_factory is not MISSING}
+    names, optional = _field_names(cls)
     missing = [n for n in names if n not in body and n not in optional]  # an older sender may omit optional ones
     extra = sorted(str(k) for k in body if k not in names)
     if missing:

@@ -101,6 +101,28 @@ def test_state_revision_and_zone_digest_are_checked(kw, fragment):
     assert fragment in str(e.value)
 
 
+@pytest.mark.parametrize("echo, fragment", [
+    ([(2, 5.0, True)], "echo[0].held must be a number"),
+    ([(2, 5.0, 0.1), (3, float("nan"), 0.1)], "echo[1].t must be finite"),
+    ([(2, 5.0, -0.1)], "echo[0].held must be >= 0"),
+    ([(2.0, 5.0, 0.1)], "echo[0].vehicle must be an integer"),
+    ([(-2, 5.0, 0.1)], "echo[0].vehicle must be >= 0"),
+    ([(2, 5.0)], "echo[0] must be a [vehicle, t, held] triple"),
+    ([(v, 5.0, 0.1) for v in range(65)], "at most 64"),
+])
+def test_state_echoes_are_checked_entry_by_entry(echo, fragment):
+    with pytest.raises(ValueError) as e:
+        state(echo=echo)
+    assert fragment in str(e.value)
+
+
+def test_state_echoes_of_a_full_fleet_round_trip_as_floats():
+    msg = state(echo=[[v, 100 + v, 0] for v in range(1, 17)])  # ints and lists, as msgpack may hand them over
+    assert msg.echo == tuple((v, float(100 + v), 0.0) for v in range(1, 17))
+    assert all(type(t) is float and type(held) is float for _, t, held in msg.echo)
+    assert decode(encode(msg)) == msg
+
+
 def test_constraint_sets_hold_only_byte_strings_and_not_too_many():
     with pytest.raises(ValueError, match="commands\\[1\\] must be bytes"):
         ConstraintSet(vehicle=1, revision=0, commands=(b"", "text"))

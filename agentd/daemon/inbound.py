@@ -64,10 +64,16 @@ class Inbound(Host):
         asyncio.wrap_future(self.store.later(write, *args)).add_done_callback(landed)
         return done
 
+    _members_of: tuple[object, frozenset[int]] | None = None  # (mission, its ids): asked of every message
+
     def _members(self) -> frozenset[int] | None:
         """The vehicle ids of the current mission (None while there is none)."""
         mission = self.beliefs.mission
-        return None if mission is None else frozenset(v.id for v in mission.vehicles)
+        if mission is None:
+            return None
+        if self._members_of is None or self._members_of[0] is not mission:
+            self._members_of = (mission, frozenset(v.id for v in mission.vehicles))
+        return self._members_of[1]
 
     def _believable(self, what: str, vehicle: int, t: float) -> bool:
         """A decoded peer message is from a vehicle of the mission, at a time our clock allows; else dropped."""
