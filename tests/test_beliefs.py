@@ -36,6 +36,23 @@ def test_mission_installs_a_fresh_idleness_picture() -> None:
     assert b.revision == 3 and b.last_obs == [42] * len(MISSION.targets)
 
 
+def test_the_fuel_threshold_is_computed_again_once_the_vehicle_has_moved_or_the_zones_changed() -> None:
+    b = beliefs()
+    b.mission = replace(MISSION, fuel=FuelConfig(capacity=100.0, burn_per_m=0.1, f_min=10.0))
+    first = b.fuel_threshold()
+    assert first == b._fuel_threshold_now()
+    b.position = (32.0, 31.0)  # 2.2 m on: the last value still holds
+    assert b.fuel_threshold() == first
+    b.position = (300.0, 300.0)  # far: computed anew, and exact again
+    moved = b.fuel_threshold()
+    assert moved == b._fuel_threshold_now() and moved != first
+    revise(b, NewNoFlyZone(zone=NoFlyZone(id="wall", polygon=((250.0, 250.0), (350.0, 250.0), (350.0, 290.0)))), 20.0)
+    old_problem = b._fuel_at[0]
+    assert b.problem is not old_problem
+    assert b.fuel_threshold() == b._fuel_threshold_now()  # new legs, new threshold: not the old problem's value
+    assert b._fuel_at[0] is b.problem
+
+
 def test_telemetry_updates_position_and_raises_fuel_level_once() -> None:
     b = beliefs()
     b.mission = replace(MISSION, fuel=FuelConfig(capacity=100.0, burn_per_m=0.1, f_min=10.0))

@@ -37,6 +37,9 @@ from agentd.daemon.perceptions import (
 from agentd.wire import Proposal, VehicleState
 
 
+FUEL_RECHECK_M = 5.0  # metres flown before the low-fuel threshold is computed again (Beliefs.fuel_threshold)
+
+
 @dataclass
 class PeerBelief:
     """D_LAST: the last data each other vehicle sent."""
@@ -70,6 +73,8 @@ class Beliefs:
     epoch: int = -1
     mission_start: float = 0.0  # mission time at which the current mission was accepted
     idle_since: int = 0  # step from which a target not yet observed counts as unobserved (differs per vehicle)
+    # the last exact fuel threshold: (problem it was computed on, position, value); see ``fuel_threshold``
+    _fuel_at: tuple[Problem, Point, float] | None = field(default=None, repr=False, compare=False)
 
     @property
     def ready(self) -> bool:
@@ -86,7 +91,22 @@ class Beliefs:
 
         Below it no visit is possible with the reserve the planner keeps, so the
         vehicle can do nothing useful but return (section 3.4's home itinerary).
+        Computed anew once the vehicle has moved ``FUEL_RECHECK_M`` from where it
+        was last computed (or the problem changed): each computation is a shortest
+        path around the zones to every target, and telemetry comes several times a
+        second; the threshold moves by the fuel for at most that distance between.
         """
+        assert self.mission is not None and self.geometry is not None and self.position is not None
+        assert self.problem is not None
+        cached = self._fuel_at
+        if (cached is not None and cached[0] is self.problem
+                and math.hypot(self.position[0] - cached[1][0], self.position[1] - cached[1][1]) < FUEL_RECHECK_M):
+            return cached[2]
+        value = self._fuel_threshold_now()
+        self._fuel_at = (self.problem, self.position, value)
+        return value
+
+    def _fuel_threshold_now(self) -> float:
         assert self.mission is not None and self.geometry is not None and self.position is not None
         assert self.problem is not None
         fuel = self.mission.fuel
