@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import copy
 import math
 from pathlib import Path
@@ -384,3 +385,48 @@ def test_single_zone_parser_for_gcs_commands() -> None:
     with pytest.raises(MissionError) as info:
         parse_no_fly_zone({"id": "new"}, source="gcs/cmd", path="zone")
     assert (info.value.source, info.value.path) == ("gcs/cmd", "zone.polygon")
+
+
+# -- vehicle keys (docs/PROTOCOL.md, "Vehicle identity") -------------------------------------------------------
+
+
+def _key(seed: int) -> str:
+    return "ed25519:" + base64.b64encode(bytes([seed]) * 32).decode()
+
+
+def keyed(*seeds: int) -> Edit:
+    def edit(d: dict[str, Any]) -> None:
+        for v, seed in zip(d["vehicles"], seeds):
+            v["key"] = _key(seed)
+
+    return edit
+
+
+def test_vehicle_keys_are_listed_for_all_and_round_trip(tmp_path: Path) -> None:
+    data = base()
+    keyed(1, 2)(data)
+    m = parse_mission(data, source="keyed")
+    assert m.vehicle_keys() == {1: bytes([1]) * 32, 2: bytes([2]) * 32}
+    assert parse_mission(mission_to_dict(m), source="again") == m
+    assert mission_to_dict(m)["vehicles"][0]["key"] == _key(1)
+    assert parse_mission(base(), source="plain").vehicle_keys() == {}  # none listed: peer messages go unsigned
+    assert "key" not in mission_to_dict(parse_mission(base(), source="plain"))["vehicles"][0]
+
+
+def test_malformed_vehicle_keys(tmp_path: Path) -> None:
+    form = "expected 'ed25519:<base64 of the 32-byte public key>'"
+    check(tmp_path, lambda d: (keyed(1, 2)(d), d["vehicles"][1].update(key="rsa:AAAA")), "vehicles[1].key", form)
+    check(tmp_path, lambda d: (keyed(1, 2)(d), d["vehicles"][0].update(key=_key(1)[8:])), "vehicles[0].key", form)
+    check(tmp_path, lambda d: (keyed(1, 2)(d), d["vehicles"][0].update(key="ed25519:not base64!")), "vehicles[0].key",
+          "expected base64 after 'ed25519:'")
+    short_key = "ed25519:" + base64.b64encode(bytes(31)).decode()
+    check(tmp_path, lambda d: (keyed(1, 2)(d), d["vehicles"][0].update(key=short_key)), "vehicles[0].key",
+          "expected a 32-byte Ed25519 public key, got 31 bytes")
+    check(tmp_path, lambda d: (keyed(1, 2)(d), d["vehicles"][0].update(key=12)), "vehicles[0].key", "expected a string")
+
+
+def test_vehicle_keys_for_every_vehicle_or_none_and_each_its_own(tmp_path: Path) -> None:
+    e = reject(tmp_path, keyed(1))  # vehicle 2 lists none: it could be anyone
+    assert e.path == "vehicles[1].key" and e.line is not None, str(e)
+    assert "expected a key for every vehicle or for none: 1 of 2 list one, vehicle 2 does not" in e.detail
+    check(tmp_path, keyed(3, 3), "vehicles[1].key", "expected a key of its own, vehicle 1 (vehicles[0]) lists the same")

@@ -180,6 +180,9 @@ class PlannerConfig:
 class Vehicle:
     id: int
     home: Point
+    # Its Ed25519 public key (32 raw bytes), when the mission binds peer messages to vehicles (docs/PROTOCOL.md,
+    # "Vehicle identity"): a mission lists one for every vehicle or none, so trust in it is the mission's.
+    key: bytes | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -226,6 +229,10 @@ class Mission:
             if v.id == vehicle_id:
                 return v.home
         raise KeyError(vehicle_id)
+
+    def vehicle_keys(self) -> dict[int, bytes]:
+        """Each vehicle's public key by id (empty when the mission lists none: peer messages go unsigned)."""
+        return {v.id: v.key for v in self.vehicles if v.key is not None}
 
     def steps(self, seconds: float) -> int:
         """Seconds to whole steps (templates are validated to be exact multiples)."""

@@ -13,12 +13,14 @@ docs/MISSION.md.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import os
 from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 from agentd.model._checks import check_horizon, check_holes, check_placement, check_sizes, check_times, unique
-from agentd.model._schema import MAX_NAME_CHARS, Reader, _Skip, describe, join
+from agentd.model._schema import MAX_NAME_CHARS, Reader, _Skip, describe, join, short
 from agentd.model._yaml import read_document, read_file
 from agentd.model.bounds import (DEFAULT_T_W_STEPS, MAX_ALTITUDE_M, MAX_FUEL, MAX_MISSION_S, MAX_N_NEG,
                                  MAX_RATE_PIECES, MAX_REVISION, MAX_SPEED_MPS, MAX_STEP_S, MAX_TARGETS,
@@ -47,6 +49,8 @@ OPTIONAL = (
     "revision", "altitude_m", "altitude_step_m", "roi_holes", "no_fly_zones", "threats", "nfz_margin_m",
     "t_obs", "step_s", "t_w", "epoch_s", "beta", "dsa", "planner", "negotiation", "fuel", "goal",
 )  # fmt: skip
+KEY_SCHEME = "ed25519"  # a vehicle's key in the template: ed25519:<base64 of the 32 raw bytes>
+KEY_BYTES = 32
 MAX_ALTITUDE_STEP_M = 100.0  # metres between two vehicles' layers; more is a typo, not a separation
 T = TypeVar("T")
 
@@ -92,6 +96,7 @@ def _mission(r: Reader, data: object) -> Mission:
                                max_len=MAX_VEHICLES, what="vehicle"), None)
     if vehicles is not None:
         unique(r, [("vehicles", v.id) for v in vehicles], "vehicle")
+        _check_keys(r, vehicles)
     dsa = g(lambda: _dsa(r, d.get("dsa", {}), epoch_s), None)
     fields = dict(
         name=g(lambda: r.string(d["name"], "name", max_len=MAX_NAME_CHARS), None),
@@ -149,7 +154,8 @@ def mission_to_dict(m: Mission) -> dict[str, Any]:
         "threats": [{"id": t.id, "polygon": pts(t.polygon), "penalty": t.penalty} for t in m.threats],
         "nfz_margin_m": m.nfz_margin_m,
         "altitude_step_m": m.altitude_step_m,
-        "vehicles": [{"id": v.id, "home": list(v.home)} for v in m.vehicles],
+        "vehicles": [{"id": v.id, "home": list(v.home), **({"key": vehicle_key_text(v.key)} if v.key else {})}
+                     for v in m.vehicles],
         "t_obs": m.t_obs,
         "v0": m.v0,
         "step_s": m.step_s,
@@ -180,6 +186,12 @@ def parse_threat(data: object, *, source: str, path: str = "") -> Threat:
     """One threat ``{id, polygon, penalty}`` (also what a GCS ``threat add`` command carries)."""
     r = Reader(source)
     return r.run(lambda: _threat(r, data, path))
+
+
+def parse_goal(data: object, *, source: str) -> GoalConfig:
+    """The ``{kind, w_eci, w_time, w_threat}`` of a template's ``goal`` (also what a GCS ``goal`` command carries)."""
+    r = Reader(source)
+    return r.run(lambda: _goal(r, data))
 
 
 def parse_zone_id(data: object, *, source: str, path: str = "") -> str:
@@ -285,12 +297,55 @@ def _cost(r: Reader, value: object, path: str) -> CostModel:
 
 
 def _vehicle(r: Reader, value: object, path: str) -> Vehicle:
-    d = r.mapping(value, path, required=("id", "home"))
+    d = r.mapping(value, path, required=("id", "home"), optional=("key",))
     # the id doubles as the MAVLink system id, which is one byte and never 0
     ident = r.guard(lambda: r.integer(d["id"], join(path, "id"), low=1, high=255), None)
+    key = r.guard(lambda: _vehicle_key(r, d["key"], join(path, "key")) if "key" in d else b"", None)
     home = r.point(d["home"], join(path, "home"))
-    r.need(ident)
-    return Vehicle(id=ident, home=home)  # type: ignore[arg-type]
+    r.need(ident, key)
+    return Vehicle(id=ident, home=home, key=key or None)  # type: ignore[arg-type]
+
+
+def _vehicle_key(r: Reader, value: object, path: str) -> bytes:
+    """``ed25519:<base64 of the 32 raw bytes>`` (what ``gcs keygen --vehicle N`` prints) as the raw key."""
+    text = r.string(value, path, max_len=100)
+    scheme, colon, encoded = text.partition(":")
+    if not colon or scheme != KEY_SCHEME:
+        r.fail(path, f"expected '{KEY_SCHEME}:<base64 of the 32-byte public key>' (gcs keygen --vehicle N prints it), "
+               f"got {short(text)}")
+    try:
+        raw = base64.b64decode(encoded, validate=True)
+    except (binascii.Error, ValueError):
+        r.fail(path, f"expected base64 after '{KEY_SCHEME}:', got {short(encoded)}")
+    if len(raw) != KEY_BYTES:
+        r.fail(path, f"expected a {KEY_BYTES}-byte Ed25519 public key, got {len(raw)} bytes")
+    return raw
+
+
+def vehicle_key_text(raw: bytes) -> str:
+    """The template's form of a vehicle's raw public key (``ed25519:<base64>``)."""
+    return f"{KEY_SCHEME}:{base64.b64encode(raw).decode('ascii')}"
+
+
+def _check_keys(r: Reader, vehicles: tuple[Vehicle, ...]) -> None:
+    """Keys for every vehicle or for none (a vehicle without one could be anyone); no key shared by two."""
+    keyed = [i for i, v in enumerate(vehicles) if v.key is not None]
+    if keyed and len(keyed) < len(vehicles):
+        missing = [i for i, v in enumerate(vehicles) if v.key is None]
+        for i in missing:
+            r.guard(lambda i=i: r.fail(join(join("vehicles", i), "key"), f"expected a key for every vehicle or for "
+                                       f"none: {len(keyed)} of {len(vehicles)} list one, vehicle {vehicles[i].id} "
+                                       f"does not"), None)
+    seen: dict[bytes, int] = {}
+    for i in keyed:
+        key = vehicles[i].key
+        assert key is not None
+        if key in seen:
+            r.guard(lambda i=i, j=seen[key]: r.fail(join(join("vehicles", i), "key"), f"expected a key of its own, "
+                                                    f"vehicle {vehicles[j].id} (vehicles[{j}]) lists the same one "
+                                                    "(either could sign for the other)"), None)
+        else:
+            seen[key] = i
 
 
 def _dsa(r: Reader, value: object, epoch_s: float | None) -> DsaConfig:
