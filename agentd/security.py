@@ -37,8 +37,9 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from agentd.errors import MissionError
 from agentd.ratelimit import RateLimiter
-from agentd.wire import (SIGNED_TYPES, Command, MessageRejected, MissionOffer, SignedMessage, canonical,
-                         decode_envelope, envelope_bytes, from_body, to_body)
+from agentd.wire import (PEER_SIGNED_TYPES, SIGNED_TYPES, Command, Envelope, Message, MessageRejected, MissionOffer,
+                         Observation, Proposal, SignedMessage, StatusReply, VehicleState, canonical, decode_envelope,
+                         envelope_bytes, from_body, to_body)
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +48,17 @@ REJECTIONS = ("malformed", "unsigned", "unknown_key", "bad_signature", "wrong_fl
 
 def key_id(public_key: Ed25519PublicKey) -> str:
     """The short id of a public key: hex of the first 8 bytes of SHA-256 of its raw form."""
-    raw = public_key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
+    return raw_key_id(public_raw(public_key))
+
+
+def raw_key_id(raw: bytes) -> str:
+    """:func:`key_id` of a raw 32-byte public key (as a mission lists it)."""
     return hashlib.sha256(raw).digest()[:8].hex()
+
+
+def public_raw(public_key: Ed25519PublicKey) -> bytes:
+    """The 32 raw bytes of a public key: what a mission's ``vehicles[i].key`` carries."""
+    return public_key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
 
 
 @dataclass(frozen=True)
@@ -253,3 +263,126 @@ class Verifier:
                 last = self._last.get((key, type_))
                 if last is None or revision > last[0]:
                     self._last[(key, type_)] = (revision, digest)
+
+
+# --- vehicle identity: peer messages signed by the vehicle they name ---------------------------------------
+
+PEER_REJECTIONS = ("unsigned", "wrong_key", "bad_signature", "replayed")
+MAX_AGE_WALL_S = 60.0  # a signed peer message older than this (wall seconds) is a replay, not a slow link
+
+
+def sign_peer(message: Message, key: SigningKey) -> bytes:
+    """A vehicle's own message (proposal, state, observation, status reply, constraint set), signed with its key."""
+    if message.TYPE not in PEER_SIGNED_TYPES:
+        raise ValueError(f"{message.TYPE} is not a vehicle's message")
+    body = to_body(message)
+    sig = key.private.sign(canonical(message.TYPE, body))
+    return envelope_bytes(message.TYPE, body, getattr(message, "vehicle"), sig=sig, key=key.id)
+
+
+class PeerKeys:
+    """The vehicle keys one mission lists: whether a peer message was signed by the vehicle it names.
+
+    The mission is trusted (signed by the operator, or a local file), so its keys
+    are exactly as trusted. The key id in the envelope only picks the reason:
+    another vehicle's key id is ``wrong_key`` (a vehicle speaking for another),
+    anything else that does not verify is ``bad_signature``.
+    """
+
+    def __init__(self, keys: Mapping[int, bytes]) -> None:
+        self.raw = dict(keys)
+        self._public = {v: Ed25519PublicKey.from_public_bytes(k) for v, k in keys.items()}
+        self._ids = {v: raw_key_id(k) for v, k in keys.items()}
+        self._owner = {kid: v for v, kid in self._ids.items()}
+
+    def __contains__(self, vehicle: object) -> bool:
+        return vehicle in self._public
+
+    def key_id(self, vehicle: int) -> str | None:
+        return self._ids.get(vehicle)
+
+    def verify(self, env: Envelope) -> None:
+        """MessageRejected (``unsigned``, ``wrong_key``, ``bad_signature``) unless the named vehicle signed ``env``."""
+        vehicle = getattr(env.message, "vehicle", None)
+        what = f"{env.message.TYPE} of vehicle {vehicle}"
+        if env.sig is None or env.key is None or env.signed_bytes is None:
+            raise MessageRejected("unsigned", f"{what} carries no signature (the mission lists vehicle keys)")
+        if env.key != self._ids.get(vehicle):  # type: ignore[arg-type]
+            owner = self._owner.get(env.key)
+            by = f"vehicle {owner}'s key" if owner is not None else f"key {env.key}, which the mission does not list"
+            raise MessageRejected("wrong_key", f"{what} is signed with {by}")
+        try:
+            self._public[vehicle].verify(env.sig, env.signed_bytes)  # type: ignore[index]
+        except InvalidSignature:
+            raise MessageRejected("bad_signature", f"{what}: signature does not match its key") from None
+
+
+def identity_problem(keys: Mapping[int, bytes], vehicle: int, key: SigningKey | None) -> str | None:
+    """Why a daemon holding ``key`` cannot fly a mission listing ``keys`` as ``vehicle``, or None.
+
+    Without its own listed key it could neither sign what it publishes nor be
+    believed by its peers: it must refuse the mission, not fly deaf.
+    """
+    if not keys:
+        return None
+    listed = keys.get(vehicle)
+    if key is None:
+        return (f"the mission lists vehicle keys but this daemon has no key of its own: give it the private key "
+                f"whose public half the mission lists for vehicle {vehicle} (agentd --vehicle-key PATH)")
+    if listed is None:
+        return f"the mission lists vehicle keys but none for vehicle {vehicle}"
+    if public_raw(key.public) != listed:
+        return (f"the mission lists key {raw_key_id(listed)} for vehicle {vehicle}, but this daemon's --vehicle-key "
+                f"is {key.id}: another vehicle's key, or an old one")
+    return None
+
+
+def replay_stamp(message: Message) -> tuple[float, ...] | None:
+    """What orders one sender's messages of a type (later is larger); None where another rule decides.
+
+    Proposals: ``(sent_at, epoch, round)`` (several rounds may share a clock
+    reading); states and status replies: ``t``. Observations are deduplicated by
+    ``(vehicle, seq)`` by their handler.
+    """
+    if isinstance(message, Proposal):
+        return (message.sent_at, float(message.epoch), float(message.round))
+    if isinstance(message, (VehicleState, StatusReply)):
+        return (message.t,)
+    return None
+
+
+def message_time(message: Message) -> float | None:
+    """The mission time a vehicle's message was made at, if it carries one."""
+    if isinstance(message, Proposal):
+        return message.sent_at
+    if isinstance(message, (VehicleState, Observation, StatusReply)):
+        return message.t
+    return None
+
+
+class ReplayGuard:
+    """Per (sender, type): refuse a signed message not newer than the newest accepted one, or too old to be live.
+
+    In memory only: after a restart the age bound (:data:`MAX_AGE_WALL_S`) is
+    what keeps an attacker's recording out.
+    """
+
+    def __init__(self) -> None:
+        self._last: dict[tuple[int, str], tuple[float, ...]] = {}
+
+    def check(self, message: Message, now: float, speedup: float) -> None:
+        """MessageRejected(``replayed``) for an old or repeated message; else record it as the newest."""
+        vehicle = getattr(message, "vehicle")
+        t = message_time(message)
+        if t is not None and now - t > MAX_AGE_WALL_S * speedup:
+            raise MessageRejected("replayed", f"{message.TYPE} of vehicle {vehicle} is {now - t:.1f} mission s old, "
+                                              f"over the {MAX_AGE_WALL_S:g} wall s a live message can be")
+        stamp = replay_stamp(message)
+        if stamp is None:
+            return
+        slot = (vehicle, message.TYPE)
+        last = self._last.get(slot)
+        if last is not None and stamp <= last:
+            raise MessageRejected("replayed", f"{message.TYPE} of vehicle {vehicle} stamped {stamp} is not newer than "
+                                              f"the last accepted {last}")
+        self._last[slot] = stamp

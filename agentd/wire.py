@@ -8,8 +8,11 @@ Theory of operation. Every payload on the fleet network is one msgpack map, the
 Signed GCS messages (``mission``, ``command``) add ``"sig"`` (64 bytes, Ed25519)
 and ``"key"`` (the signer's key id); the signature covers the canonical msgpack
 of ``[type, body]`` (see :func:`canonical`) and is checked by
-:class:`agentd.security.Verifier`, never here. :func:`decode` only accepts
-unsigned types, so a mission can not slip in without its signature check.
+:class:`agentd.security.Verifier`, never here. :func:`decode` refuses those
+types, so a mission can not slip in without its signature check. A vehicle's
+own messages (:data:`PEER_SIGNED_TYPES`) carry the same two fields, signed with
+the vehicle's key, when the mission lists vehicle keys; receivers check them
+with :class:`agentd.security.PeerKeys`.
 
 Decoding is strict: not msgpack, wrong schema version, unknown type, a missing,
 extra or wrongly typed field, a non-finite number, a sender that disagrees with
@@ -47,6 +50,8 @@ MAX_COORD_M = 1e7  # |east|, |north| of a reported position (templates are bound
 DIGEST_HEX = 16  # characters of a constraint-set digest
 COMMAND_KINDS = ("threat_add", "nfz_add", "threat_remove", "nfz_remove", "rtl", "hold", "resume", "goal")
 SIGNED_TYPES = frozenset({"mission", "command"})
+# A vehicle's own messages may carry its signature (the mission lists its key: agentd.security.PeerKeys checks it)
+PEER_SIGNED_TYPES = frozenset({"proposal", "observation", "state", "status_reply", "constraints"})
 _FLEET = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # as agentd.transport.keys.check_fleet
 
 
@@ -522,7 +527,7 @@ def decode_envelope(payload: bytes) -> Envelope:
         raise MessageRejected("sender_mismatch", f"{type_} from {sender!r} claims vehicle {message.vehicle}")
     if not signed:
         return Envelope(sender=sender, message=message)
-    if type_ not in SIGNED_TYPES:
+    if type_ not in SIGNED_TYPES | PEER_SIGNED_TYPES:
         raise MessageRejected("bad_envelope", f"{type_} messages are not signed, yet this one carries a signature")
     sig, key = env["sig"], env["key"]
     if type(sig) is not bytes or len(sig) != 64:
@@ -535,7 +540,12 @@ def decode_envelope(payload: bytes) -> Envelope:
 
 
 def decode(payload: bytes) -> Message:
-    """Decode an unsigned message; signed types must go through ``security.Verifier``."""
+    """Decode a message that needs no verifier: GCS-signed types must go through ``security.Verifier``.
+
+    A vehicle's message is returned whether it carries the vehicle's signature
+    or not, unchecked: the daemon checks it against the mission's keys
+    (``inbound.py``); tools that only read (status, feeds) need not.
+    """
     env = decode_envelope(payload)
     if env.message.TYPE in SIGNED_TYPES:
         raise MessageRejected("needs_verifier", f"{env.message.TYPE} messages are signed: check them with Verifier.verify")
