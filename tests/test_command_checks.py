@@ -44,6 +44,7 @@ class Vehicle(Inbound, Catchup):
 
     def __init__(self, verifier: Verifier, store: StateStore, *, vid: int = 2) -> None:
         self.vid, self.verifier, self.store = vid, verifier, store
+        self.vehicle_key = None  # the missions here list no vehicle keys (tests/test_identity.py: those that do)
         self.beliefs = _Beliefs()
         self.counters: dict[str, int] = {"rejected_gcs": 0, "dropped_messages": 0}
         self.zone_commands = ZoneCommands(template={("nfz", "block-a")})
@@ -128,6 +129,21 @@ def test_a_zone_the_vehicle_cannot_take_is_refused_without_burning_its_revision(
     assert vehicle.refusals() == {"rejected_invalid": 1} and guard(vehicle, key) is None and vehicle.zones == []
     vehicle._on_cmd("k", command(key[0], 10, kind="nfz_add", args={"id": "crane", "polygon": SQUARE}))
     assert vehicle.zones == ["crane"] and guard(vehicle, key) == 10
+
+
+@pytest.mark.parametrize("args, problem", [
+    ({"kind": "fastest"}, "goal.kind: expected one of"),  # no such goal: it used to pass, burn 20, then fail
+    ({"kind": "min_eci", "w_time": 1.0}, "weights apply only to kind: weighted"),
+    ({"kind": "weighted", "w_eci": 0.0}, "expected at least one weight > 0"),
+    ({"kind": "weighted", "w_eci": "1"}, "expected a number"),
+])
+def test_a_goal_the_vehicle_cannot_take_is_refused_without_burning_its_revision(vehicle, key, caplog, args, problem):
+    with caplog.at_level(logging.WARNING):
+        vehicle._on_cmd("k", command(key[0], 20, kind="goal", args=args))
+    assert vehicle.refusals() == {"rejected_invalid": 1} and guard(vehicle, key) is None and vehicle.perceptions == []
+    assert "command.rejected kind=goal reason=invalid" in caplog.text and problem in caplog.text
+    vehicle._on_cmd("k", command(key[0], 20, kind="goal", args={"kind": "weighted", "w_eci": 1.0, "w_time": 0.5}))
+    assert [type(p) for p in vehicle.perceptions] == [OperatorCommand] and guard(vehicle, key) == 20
 
 
 def test_forgeries_and_other_fleets_are_refused_before_anything_else_and_counted(vehicle, key, tmp_path):

@@ -43,7 +43,7 @@ from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
 from agentd.negotiation import Negotiator, Outcome, Proposal, make_negotiator
 from agentd.planning.itinerary import Itinerary, VehicleSituation
-from agentd.security import Verifier
+from agentd.security import ReplayGuard, SigningKey, Verifier, identity_problem, sign_peer
 from agentd.store import StateStore
 from agentd.timing import TimingMonitor
 from agentd.timing.network import IntentionNetwork
@@ -57,6 +57,7 @@ LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, acceleration, turn (patrol schedule)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
+PRESENCE_EPOCHS = 4  # identity on: a peer silent (no verified message) this many epochs or state periods is gone
 PATROL_WAIT_SHARE = 0.75  # of the Planning budget, the longest the patrol exchange waits for the peers' proposals
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
@@ -65,7 +66,8 @@ class Agent(Inbound, Catchup):
     """One vehicle's BDI agent; ``run()`` until ``stop()``."""
 
     def __init__(self, config: DaemonConfig, *, transport: Transport, autopilot: Autopilot, store: StateStore,
-                 clock: FleetClock, network: IntentionNetwork, verifier: Verifier) -> None:
+                 clock: FleetClock, network: IntentionNetwork, verifier: Verifier,
+                 vehicle_key: SigningKey | None = None) -> None:
         self.config = config
         self.vid = config.vehicle_id
         self.transport = transport
@@ -73,6 +75,8 @@ class Agent(Inbound, Catchup):
         self.store = store
         self.clock = clock
         self.verifier = verifier
+        self.vehicle_key = vehicle_key  # signs what we publish when the mission lists vehicle keys
+        self.replay_guard = ReplayGuard()
         self.keys = Keys(config.fleet)
         self.beliefs = Beliefs(vehicle=self.vid)
         self.library = Library()
@@ -257,7 +261,7 @@ class Agent(Inbound, Catchup):
                                     epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()))
-            await self.transport.publish(self.keys.state(self.vid), wire.encode(msg))
+            await self.transport.publish(self.keys.state(self.vid), self.encode(msg))
             self._published = msg
 
     async def _persist_loop(self) -> None:
@@ -271,6 +275,9 @@ class Agent(Inbound, Catchup):
         if self.vid not in {v.id for v in mission.vehicles}:
             raise MissionError(f"vehicle {self.vid} is not in the mission's vehicles list", source=mission.name,
                                path="vehicles")
+        problem = identity_problem(mission.vehicle_keys(), self.vid, self.vehicle_key)
+        if problem is not None:
+            raise MissionError(problem, source=mission.name, path="vehicles")
         install_mission(self.beliefs, revision, mission, self.clock.now())
         self._new_mission()
 
@@ -287,6 +294,9 @@ class Agent(Inbound, Catchup):
                                           margin=b.problem.epoch_steps + FLIGHT_MARGIN_STEPS,
                                           lag=b.problem.epoch_steps, defer_plans=True)
         self.driver.negotiator = self.negotiator
+        # identity on: presence needs verified word (a token is unsigned); a few epochs, and never fewer state periods
+        b.presence_s = (PRESENCE_EPOCHS * max(b.mission.epoch_s, self.config.state_period_s * self.clock.speedup)
+                        if b.mission.vehicle_keys() else None)
         # DSA waits at most the mission's round timeout per round; the patrol exchange waits up to
         # PATROL_WAIT_SHARE of the Planning budget (the verified bound on how long a reaction may take), so a slow
         # link delays it, never stalls it, and the rest is head-room for the decision on a loaded machine (waiting
@@ -411,7 +421,7 @@ class Agent(Inbound, Catchup):
     def patrolling_peers(self) -> frozenset[int]:
         """Live peers still on the job: not seen returning home or landing (those leave the patrol's members)."""
         b = self.beliefs
-        return frozenset(v for v in b.alive_peers()
+        return frozenset(v for v in b.alive_peers(self.clock.now())
                          if b.peers[v].state is None or b.peers[v].state.mode.upper() not in LEAVING_MODES)
 
     def gone_peers(self) -> frozenset[int]:
@@ -424,10 +434,11 @@ class Agent(Inbound, Catchup):
         if b.mission is None:
             return frozenset()
         now, burn, v0 = self.clock.now(), b.mission.fuel.burn_per_m, b.mission.v0
+        present = b.alive_peers(now)  # with identity on, a token without verified word is no presence
         out = set()
         for vid, peer in b.peers.items():
             st = peer.state
-            if peer.alive or vid == self.vid or st is None:
+            if vid in present or vid == self.vid or st is None:
                 continue
             endurance = st.fuel / (burn * v0) if burn > 0 else SILENT_NO_FUEL_S
             if st.mode.upper() in LEAVING_MODES or now - st.t > endurance:
@@ -517,14 +528,20 @@ class Agent(Inbound, Catchup):
         if it is not None and it.committed and it.visits and b.problem is not None and b.problem.ids[it.visits[0].target] == target:
             self._set_itinerary(Itinerary(vehicle=self.vid, visits=it.visits[1:]))
         self.counters["observations_published"] += 1
-        asyncio.get_running_loop().create_task(self.transport.publish(self.keys.obs(self.vid), wire.encode(obs)))
+        asyncio.get_running_loop().create_task(self.transport.publish(self.keys.obs(self.vid), self.encode(obs)))
         log.info("observation.completed target=%s t=%.1f", target, t)
 
     async def _publish_proposal(self, p: Proposal) -> None:
         b = self.beliefs
         assert b.problem is not None and b.mission is not None
         msg = to_wire(p, b.problem, b.mission, b.revision, self.clock.now())
-        await self.transport.publish(self.keys.proposal(self.vid), wire.encode(msg))
+        await self.transport.publish(self.keys.proposal(self.vid), self.encode(msg))
+
+    def encode(self, msg: wire.Message) -> bytes:
+        """One of our messages for the wire: signed with our key when the mission lists vehicle keys."""
+        if self.vehicle_key is not None and self.peer_keys() is not None:
+            return sign_peer(msg, self.vehicle_key)
+        return wire.encode(msg)
 
     # ---------------------------------------------------------------- queries
 
@@ -560,7 +577,7 @@ class Agent(Inbound, Catchup):
             "itinerary": [[ids[v.target], v.done * (b.mission.step_s if b.mission else 1.0)] for v in (it.visits if it else ())],
             "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == MAV_CMD_NAV_WAYPOINT] if leg else [],
             "mavlink_target": leg.target if leg else None,
-            "peers_alive": sorted(b.alive_peers()),
+            "peers_alive": sorted(b.alive_peers(self.clock.now())),
             "links": self.links.snapshot(self.clock.now()),
             "failures": sorted(b.failures),
             "link_ok": self.autopilot.link_ok,
@@ -578,7 +595,7 @@ class Agent(Inbound, Catchup):
         }
 
     def _on_status_query(self, key: str, payload: bytes | None) -> bytes:
-        return wire.encode(wire.StatusReply(vehicle=self.vid, t=self.clock.now(), status=self.status()))
+        return self.encode(wire.StatusReply(vehicle=self.vid, t=self.clock.now(), status=self.status()))
 
     def _on_mission_query(self, key: str, payload: bytes | None) -> bytes | None:
         return self._mission_envelope

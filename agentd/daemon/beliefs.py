@@ -16,6 +16,7 @@ from typing import Callable
 from agentd.model.geometry import Geometry
 from agentd.model.mission import Goal, GoalConfig, Mission, Point
 from agentd.model.problem import Problem
+from agentd.model.template import parse_goal
 from agentd.planning.itinerary import Itinerary
 from agentd.daemon.perceptions import (
     EpochTick,
@@ -41,9 +42,10 @@ from agentd.wire import Proposal, VehicleState
 class PeerBelief:
     """D_LAST: the last data each other vehicle sent."""
 
-    alive: bool = False
+    alive: bool = False  # its liveliness token is up
     proposal: Proposal | None = None
     state: VehicleState | None = None
+    verified_at: float | None = None  # mission time its last message signed with its key arrived (identity on)
 
 
 @dataclass
@@ -70,16 +72,25 @@ class Beliefs:
     epoch: int = -1
     mission_start: float = 0.0  # mission time at which the current mission was accepted
     idle_since: int = 0  # step from which a target not yet observed counts as unobserved (differs per vehicle)
+    # Mission seconds a peer may go without a verified message and still count as present, when the mission
+    # lists vehicle keys (a liveliness token cannot be signed: anyone can declare one); None: the token decides.
+    presence_s: float | None = None
 
     @property
     def ready(self) -> bool:
         return self.problem is not None and self.position is not None
 
-    def alive_peers(self) -> frozenset[int]:
+    def alive_peers(self, now: float | None = None) -> frozenset[int]:
+        """The peers present at mission time ``now``: token up and, with identity on, a verified message lately."""
         # only vehicles of the current mission are peers: a token seen before it (or for an id it dropped) is not
         members = None if self.mission is None else {v.id for v in self.mission.vehicles}
         return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle
-                         and (members is None or v in members))
+                         and (members is None or v in members) and self._heard_lately(p, now))
+
+    def _heard_lately(self, p: PeerBelief, now: float | None) -> bool:
+        if self.presence_s is None:
+            return True
+        return p.verified_at is not None and now is not None and now - p.verified_at <= self.presence_s
 
     def fuel_threshold(self) -> float:
         """The safety threshold: f_min plus the fuel to visit the cheapest target and still get home.
@@ -169,10 +180,8 @@ def _command(b: Beliefs, p: OperatorCommand, t: float) -> list[Event]:
         b.holding = True
     elif c.kind == "resume":
         b.recalled = b.holding = False
-    elif c.kind == "goal":
-        kind = Goal(str(c.args.get("kind", "min_eci")))
-        b.goal = GoalConfig(kind=kind, w_eci=float(c.args.get("w_eci", 1.0)), w_time=float(c.args.get("w_time", 0.0)),
-                            w_threat=float(c.args.get("w_threat", 0.0)))
+    elif c.kind == "goal":  # checked on arrival (inbound.py): this only reads it
+        b.goal = parse_goal(c.args, source="goal command")
     return [Event(kind=EventKind.COMMAND, t=t, detail=c.kind)]
 
 

@@ -111,7 +111,7 @@ class Catchup(Host):
         if self.beliefs.mission is None:
             return None
         held = self.zone_commands.envelopes()
-        return wire.encode(wire.ConstraintSet(vehicle=self.vid, revision=self.beliefs.revision,
+        return self.encode(wire.ConstraintSet(vehicle=self.vid, revision=self.beliefs.revision,
                                               commands=held[: wire.MAX_CONSTRAINTS]))
 
     def _catch_up(self, peer: wire.VehicleState) -> None:

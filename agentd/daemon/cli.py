@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of a peer to connect to (repeatable)")
     p.add_argument("--trusted-keys", action="append", type=Path, default=[],
                    help="GCS public key file or directory; GCS missions/commands signed by others are rejected")
+    p.add_argument("--vehicle-key", type=Path, default=None,
+                   help="this vehicle's Ed25519 private key (gcs keygen --vehicle N): signs its proposals, states and "
+                        "observations; required when the mission lists vehicle keys")
     p.add_argument("--speedup", type=float, default=1.0, help="mission clock speed (SITL faster than real time); 1 on a real vehicle")
     p.add_argument("--clock-epoch", type=float, default=0.0,
                    help="UNIX time at which mission time is 0; every process of a fleet must use the same (default 0: UTC)")
@@ -101,6 +104,7 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     from agentd.daemon.config import DaemonConfig
     from agentd.model.template import load_mission
+    from agentd.security import identity_problem, load_signing_key
 
     setup_logging(args.log_level, args.log_format, args.id)
     try:
@@ -108,12 +112,16 @@ def main(argv: list[str]) -> int:
         if mission is not None and args.id not in {v.id for v in mission.vehicles}:
             raise MissionError(f"vehicle {args.id} is not in the vehicles list (it has "
                                f"{', '.join(str(v.id) for v in mission.vehicles)})", source=str(args.mission), path="vehicles")
+        vehicle_key = load_signing_key(args.vehicle_key) if args.vehicle_key else None
+        problem = identity_problem(mission.vehicle_keys(), args.id, vehicle_key) if mission is not None else None
+        if problem is not None:  # flying deaf and unheard is worse than not flying: refuse before anything starts
+            raise MissionError(problem, source=str(args.mission), path="vehicles")
         cfg = DaemonConfig(
             vehicle_id=args.id, fleet=args.fleet, mission=mission, mission_path=args.mission,
             state_dir=args.state_dir or Path("state") / f"vehicle-{args.id}",
             mavlink_url=args.mavlink or f"udpin:127.0.0.1:{14540 + args.id}",
             zenoh_config=args.zenoh_config, zenoh_acl=args.zenoh_acl, listen=tuple(args.listen), connect=tuple(args.connect),
-            trusted_keys=tuple(args.trusted_keys), speedup=args.speedup, clock_epoch=args.clock_epoch,
+            trusted_keys=tuple(args.trusted_keys), vehicle_key=args.vehicle_key, speedup=args.speedup, clock_epoch=args.clock_epoch,
             on_exit=args.on_exit, deadline_s=args.deadline, br_time_s=args.br_time, safe_path_s=args.safe_path_time,
             broker_s=args.broker_time, planning_s=args.planning_budget, tick_s=args.tick,
             round_timeout_s=args.round_timeout, max_expansions=args.max_expansions, seed=args.seed,
@@ -162,7 +170,7 @@ async def run(cfg, network) -> int:  # type: ignore[no-untyped-def]
     from agentd.clock import FleetClock
     from agentd.daemon.agent import Agent
     from agentd.model.mission import GeoOrigin
-    from agentd.security import Verifier, load_verify_keys
+    from agentd.security import Verifier, load_signing_key, load_verify_keys
     from agentd.store import StateStore
     from agentd.transport.zenoh_transport import ZenohTransport, make_config
 
@@ -183,8 +191,11 @@ async def run(cfg, network) -> int:  # type: ignore[no-untyped-def]
                                                       acl_file=cfg.zenoh_acl))
     autopilot = Autopilot(cfg.mavlink_url, origin=origin, source_system=companion_system_id(cfg.vehicle_id),
                           target_system=cfg.vehicle_id)
+    vehicle_key = load_signing_key(cfg.vehicle_key) if cfg.vehicle_key is not None else None
+    if vehicle_key is not None:
+        log.info("security.vehicle_key id=%s", vehicle_key.id)
     agent = Agent(cfg, transport=transport, autopilot=autopilot, store=store, clock=clock, network=network,
-                  verifier=verifier)
+                  verifier=verifier, vehicle_key=vehicle_key)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, agent.stop)

@@ -22,6 +22,7 @@ class DaemonConfig:
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     trusted_keys: tuple[Path, ...] = ()
+    vehicle_key: Path | None = None  # this vehicle's Ed25519 private key: signs its messages when the mission lists keys
     speedup: float = 1.0
     clock_epoch: float = 0.0
     on_exit: str = "hold"  # what the vehicle does when the daemon stops: hold or rtl

@@ -28,8 +28,8 @@ from agentd.daemon.zones import CONSTRAINT_KINDS
 from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat, OperatorCommand, PeerObservation,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
-from agentd.model.template import parse_mission, parse_no_fly_zone, parse_threat
-from agentd.security import Verified
+from agentd.model.template import parse_goal, parse_mission, parse_no_fly_zone, parse_threat
+from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem
 
 log = logging.getLogger("agentd.agent")
 M = TypeVar("M")
@@ -39,6 +39,9 @@ class Inbound(Host):
     """The agent's message handlers (a mixin of ``Agent``: they read and feed its state, ``view.HandlerHost``)."""
 
     _drop_log: RateLimitedLog  # made on the first drop
+    replay_guard: ReplayGuard  # the newest verified message per (peer, type), with identity on
+    vehicle_key: SigningKey | None  # our own key (agentd --vehicle-key)
+    _peer_keys: tuple[object, PeerKeys | None]  # (the mission's vehicles, their keys), made on first use
 
     def _drop(self, what: str, error: Exception | str, reason: str | None = None) -> None:
         """Count a refused message in ``dropped_messages`` and ``dropped_<reason>``; warn, rate-limited."""
@@ -73,7 +76,7 @@ class Inbound(Host):
         msg = self._decoded(payload, wire.Proposal, "proposal", self._key_vehicle(key))
         if msg is None or msg.vehicle == self.vid or self.beliefs.problem is None or self.beliefs.mission is None:
             return
-        if not self._believable("proposal", msg.vehicle, msg.sent_at):
+        if not self._believable("proposal", msg.vehicle, msg.sent_at) or not self._fresh("proposal", msg):
             return
         problem = plausibility.epoch_problem(msg.epoch, self.clock.now(), self.beliefs.mission.epoch_s,
                                              self.clock.speedup)
@@ -97,27 +100,78 @@ class Inbound(Host):
         return info.vehicle if info is not None and isinstance(info.vehicle, int) else -1
 
     def _decoded(self, payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None:
-        """``payload`` as a ``cls`` message (of ``vehicle``, when given); None once dropped and counted."""
+        """``payload`` as a ``cls`` message (of ``vehicle``, when given); None once dropped and counted.
+
+        When the mission lists vehicle keys, a peer's message must also carry
+        that vehicle's signature (``security.PeerKeys``); one of a vehicle the
+        mission does not have is refused here, as it has no key to check.
+        """
         try:
-            msg = wire.decode(payload)
+            env = wire.decode_envelope(payload)
+            if env.message.TYPE in wire.SIGNED_TYPES:  # a GCS message on a vehicle's key: never without the verifier
+                raise wire.MessageRejected("needs_verifier", f"a signed {env.message.TYPE} on a vehicle's key")
         except PeerProtocolError as e:
             self._drop(what, e)
             return None
+        msg = env.message
         if not isinstance(msg, cls):
             self._drop(what, f"a {msg.TYPE} message where a {cls.TYPE} belongs", "wrong_type")  # type: ignore[attr-defined]
             return None
-        if vehicle is not None and getattr(msg, "vehicle", None) != vehicle:
+        sender = getattr(msg, "vehicle", None)
+        if vehicle is not None and sender != vehicle:
             # the mTLS ACL lets a vehicle publish only under its own key: the key is who sent it
-            self._drop(what, f"claims vehicle {getattr(msg, 'vehicle', None)} on vehicle {vehicle}'s key",
-                       plausibility.WRONG_SENDER)
+            self._drop(what, f"claims vehicle {sender} on vehicle {vehicle}'s key", plausibility.WRONG_SENDER)
             return None
+        keys = self.peer_keys()
+        if keys is not None and sender != self.vid:
+            if sender not in keys:
+                self._drop(what, plausibility.member_problem(sender, self._members()) or f"vehicle {sender} has no key",
+                           plausibility.UNKNOWN_VEHICLE)
+                return None
+            try:
+                keys.verify(env)
+            except wire.MessageRejected as e:
+                self._drop(what, e)
+                return None
         return msg
+
+    def peer_keys(self) -> PeerKeys | None:
+        """The current mission's vehicle keys (None when it lists none, or before a mission: messages go unsigned)."""
+        mission = self.beliefs.mission
+        if mission is None:
+            return None
+        cached = self.__dict__.get("_peer_keys")
+        if cached is None or cached[0] is not mission.vehicles:  # a zone added in flight keeps the vehicles tuple
+            raw = mission.vehicle_keys()
+            cached = self._peer_keys = (mission.vehicles, PeerKeys(raw) if raw else None)
+        return cached[1]
+
+    def _fresh(self, what: str, msg: wire.Proposal | wire.VehicleState | wire.Observation) -> bool:
+        """With identity on: a verified message newer than the sender's last (else dropped as ``replayed``).
+
+        Only a message that passed this counts as word from its vehicle for
+        presence (``PeerBelief.verified_at``): a liveliness token alone does not.
+        """
+        if self.peer_keys() is None:
+            return True
+        now = self.clock.now()
+        try:
+            self.replay_guard.check(msg, now, self.clock.speedup)
+        except wire.MessageRejected as e:
+            self._drop(what, e)
+            return False
+        self.beliefs.peers.setdefault(msg.vehicle, PeerBelief()).verified_at = now
+        return True
 
     def _on_obs(self, key: str, payload: bytes) -> None:
         msg = self._decoded(payload, wire.Observation, "observation", self._key_vehicle(key))
         if msg is None or msg.vehicle == self.vid or not self._believable("observation", msg.vehicle, msg.t):
             return
-        if (msg.vehicle, msg.seq) not in self._seen_obs:
+        if (msg.vehicle, msg.seq) in self._seen_obs:
+            if self.peer_keys() is not None:  # vehicles publish each observation once: a second copy is a replay
+                self._drop("observation", f"vehicle {msg.vehicle}'s observation {msg.seq} is already logged", "replayed")
+            return
+        if self._fresh("observation", msg):
             # Peers' observations are logged too: a restarted daemon recovers the whole idleness picture.
             self._seen_obs.add((msg.vehicle, msg.seq))
             self.store.append_observation(msg)
@@ -125,7 +179,8 @@ class Inbound(Host):
 
     def _on_state(self, key: str, payload: bytes) -> None:
         msg = self._decoded(payload, wire.VehicleState, "state", self._key_vehicle(key))
-        if msg is not None and msg.vehicle != self.vid and self._believable("state", msg.vehicle, msg.t):
+        if (msg is not None and msg.vehicle != self.vid and self._believable("state", msg.vehicle, msg.t)
+                and self._fresh("state", msg)):
             self.links.state(msg.vehicle, msg.t, self.clock.now(), msg.echo, self.vid)
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
@@ -193,6 +248,9 @@ class Inbound(Host):
             mission = parse_mission(msg.mission, source=f"mission revision {msg.revision}")
             if self.vid not in {v.id for v in mission.vehicles}:
                 raise MissionError(f"vehicle {self.vid} is not in its vehicles list", source=mission.name, path="vehicles")
+            problem = identity_problem(mission.vehicle_keys(), self.vid, self.vehicle_key)
+            if problem is not None:
+                raise MissionError(problem, source=mission.name, path="vehicles")
         except MissionError as e:
             self._refuse("mission", f"revision-{msg.revision}", "invalid", e)
             return
@@ -218,6 +276,8 @@ class Inbound(Host):
         try:
             if msg.kind in CONSTRAINT_KINDS:
                 self._check_zone_command(msg.kind, msg.args)
+            elif msg.kind == "goal":  # a bad goal must not pass every check, burn its revision, then fail
+                parse_goal(msg.args, source="goal command")
         except MissionError as e:
             return self._refuse("command", msg.kind, "invalid", e)
         self._record(verified)  # only now: every check passed

@@ -37,7 +37,7 @@ from agentd.daemon.zones import ZoneCommands
 from agentd.daemon.scheduler import Reaction
 from agentd.negotiation import Outcome, Proposal
 from agentd.planning.itinerary import Itinerary, VehicleSituation
-from agentd.security import Verifier
+from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verifier
 from agentd.store import StateStore
 from agentd.transport.base import Transport
 from agentd.transport.keys import Keys
@@ -114,6 +114,8 @@ class HandlerHost(Protocol):
     counters: dict[str, int]
     zone_commands: ZoneCommands  # the zone commands taken in flight for the mission flown (zones.py)
     _seen_obs: set[tuple[int, int]]  # (vehicle, seq) of the observations logged
+    vehicle_key: SigningKey | None  # our own key (agentd --vehicle-key): signs what we publish, with identity on
+    replay_guard: ReplayGuard  # the newest verified message per (peer, type), with identity on
     # the three the handlers assign carry a value here only so that the type checker keeps these types for them
     # (an assignment in a mixin would redefine a bare declaration); Host is object at run time, so Agent gets none
     _mission_envelope: bytes | None = None  # the GCS's signed mission, served to peers (None: from a file)
@@ -132,6 +134,10 @@ class HandlerHost(Protocol):
 
     # --- Inbound's, called by Catchup
     def _decoded(self, payload: bytes, cls: type[M], what: str, vehicle: int | None = None) -> M | None: ...
+
+    def encode(self, msg: wire.Message) -> bytes: ...  # signed with our key when the mission lists vehicle keys
+
+    def peer_keys(self) -> PeerKeys | None: ...  # the mission's vehicle keys (None: it lists none)
 
     def _refuse(self, event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None: ...
 
