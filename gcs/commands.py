@@ -27,6 +27,7 @@ Ground station of the fleet planner: state the mission, change it, watch the fle
 
 Examples:
   gcs keygen keys/
+  gcs keygen keys/ --vehicle 2          (vehicle 2's key pair and its mission key line)
   gcs validate deploy/missions/example.yaml
   gcs upload deploy/missions/example.yaml --key keys/gcs.key --connect tcp/127.0.0.1:7501
   gcs status --connect tcp/127.0.0.1:7501
@@ -74,9 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name: str, help_: str, parent: Any = cmds) -> argparse.ArgumentParser:
         return parent.add_parser(name, help=help_, description=help_, parents=[common])
 
-    p = add("keygen", "write an Ed25519 key pair for signing missions and commands")
+    p = add("keygen", "write an Ed25519 key pair for signing missions and commands (or a vehicle's messages)")
     p.add_argument("dir", type=Path, help="directory for <name>.key (mode 0600) and <name>.pub")
-    p.add_argument("--name", default="gcs", help="file name stem (default: gcs)")
+    p.add_argument("--name", default=None, help="file name stem (default: gcs, or vehicle-N with --vehicle)")
+    p.add_argument("--vehicle", type=int, metavar="N",
+                   help="a key pair for vehicle N (agentd --vehicle-key); prints the mission's vehicles[].key line")
     p.add_argument("--force", action="store_true", help="replace an existing key pair")
 
     p = add("validate", "fully validate a mission template and summarise it")
@@ -156,7 +159,9 @@ async def execute(args: argparse.Namespace, *, opener: Opener | None = None, out
     """Run one parsed command; exceptions are mapped to exit codes by the caller."""
     c = args.command
     if c == "keygen":
-        return operations.keygen(args.dir, name=args.name, force=args.force, out=out)
+        if args.vehicle is not None:
+            return operations.vehicle_keygen(args.dir, args.vehicle, name=args.name, force=args.force, out=out)
+        return operations.keygen(args.dir, name=args.name or "gcs", force=args.force, out=out)
     if c == "validate":
         return operations.validate(args.mission, out=out)
     if c == "report":

@@ -20,8 +20,8 @@ from typing import Any, TextIO
 
 from agentd.errors import MissionError
 from agentd.model.mission import Mission
-from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat
-from agentd.security import SigningKey, generate_keypair, key_id, load_signing_key, sign_message
+from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat, vehicle_key_text
+from agentd.security import SigningKey, generate_keypair, key_id, load_signing_key, public_raw, sign_message
 from gcs import messages
 from gcs.config import GcsConfig
 from gcs.errors import GcsFailure, UsageError
@@ -65,6 +65,27 @@ def keygen(directory: Path, *, name: str = "gcs", force: bool = False, out: Text
     print(f"key id {key_id(load_signing_key(private).public)}", file=out)
     print(f"private key {private} (mode 0600: keep it on the GCS)", file=out)
     print(f"public key  {public} (give it to every vehicle: agentd --trusted-keys {public})", file=out)
+    return 0
+
+
+def vehicle_keygen(directory: Path, vehicle: int, *, name: str | None = None, force: bool = False,
+                   out: TextIO | None = None) -> int:
+    """Write vehicle ``vehicle``'s key pair; print the line its entry in the mission's ``vehicles`` takes."""
+    if not 1 <= vehicle <= 255:
+        raise UsageError("--vehicle", f"expected a vehicle id 1..255 (its MAVLink system id), got {vehicle}")
+    stem = name or f"vehicle-{vehicle}"
+    try:
+        private, public = generate_keypair(directory, stem, overwrite=force)
+    except FileExistsError:
+        raise GcsFailure(f"{directory / (stem + '.key')} already exists (use --force to replace it)") from None
+    except OSError as e:
+        raise GcsFailure(f"cannot write a key pair into {directory}: {e.strerror or e}") from None
+    key = load_signing_key(private)
+    print(f"key id {key.id}", file=out)
+    print(f"private key {private} (mode 0600: install it on vehicle {vehicle} only: agentd --vehicle-key {private})",
+          file=out)
+    print(f"public key  {public}", file=out)
+    print(f"mission entry: - {{id: {vehicle}, home: [...], key: {vehicle_key_text(public_raw(key.public))}}}", file=out)
     return 0
 
 
