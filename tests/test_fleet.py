@@ -257,7 +257,7 @@ def test_a_vehicle_cut_off_during_an_upload_and_a_new_zone_catches_up(fleet: Fle
     os.killpg(proc.pid, signal.SIGSTOP)
     try:
         time.sleep(3.0)  # three leases: its peers have closed their sessions with it
-        r = gcs(fleet, "--timeout", "8", "upload", str(MISSION), "--key", str(keys / "gcs.key"))
+        r = gcs(fleet, "--timeout", "8", "upload", str(fleet.mission), "--key", str(keys / "gcs.key"))  # keyed copy
         assert r.returncode == 0, r.stdout + r.stderr
         assert "3 of 4 vehicles run revision" in r.stdout, r.stdout
         revision = int(re.search(r"revision (\d+) signed", r.stdout).group(1))  # type: ignore[union-attr]

@@ -45,7 +45,7 @@ def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
         # vehicle 1 (daemon and sitl) burns 0.04 per metre; restart both with that mission
         fleet._terminate(fleet.agents.pop(1))
         fleet._terminate(fleet.sitl.pop(1))
-        fleet.mission = thirsty_path
+        fleet.mission = fleet.with_keys(thirsty_path)
         fleet.start_sitl(1)
         fleet.start_agent(1)
         fleet.mission = mission

@@ -43,7 +43,7 @@ def test_a_zone_before_any_mission_is_refused_and_the_next_upload_flies(tmp_path
         assert r.returncode == 0, r.stdout + r.stderr
         wait_until(lambda: "no mission yet" in fleet.log("agentd-1"), 10, every=0.2)
         assert "command.rejected kind=nfz_add" in fleet.log("agentd-1") and "no mission yet" in fleet.log("agentd-1")
-        r = gcs("upload", str(MISSION))
+        r = gcs("upload", str(fleet.mission))  # the copy listing the vehicle keys: they go through the signed offer
         assert r.returncode == 0 and "vehicle 1: runs revision" in r.stdout, r.stdout + r.stderr
         st = wait_until(lambda: (s := asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})).get("committed") and s, 30)
         st = st or asyncio.run(query_status(fleet, timeout=1.0)).get(1, {})

@@ -4,7 +4,10 @@ Four ``sitl`` vehicles and four ``agentd`` daemons (real processes, Zenoh peer
 to peer on 127.0.0.1, MAVLink over UDP) fly ``deploy/missions/example.yaml``
 faster than real time, and ``gcs serve`` shows them live in a browser (its URL
 is printed; ``--serve-listen`` moves it, ``--no-serve`` leaves it out). Halfway through, the operator (a signed ``gcs`` command)
-adds a no-fly zone; the fleet reroutes around it. At the end every process is
+adds a no-fly zone; the fleet reroutes around it. Vehicle identity is on (the
+launcher's default): each vehicle has its own key pair and signs every
+proposal, state and observation, checked by its peers against the mission's
+keys (docs/PROTOCOL.md, "Vehicle identity"). At the end every process is
 stopped and the section 5.3 metrics are computed from the vehicles' own
 observation logs: ``out/demo/report.md``, ``report.json`` and ``map.png``.
 """
@@ -79,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     fleet = Fleet(mission=MISSION, workdir=out, vehicles=[1, 2, 3, 4], speedup=args.speedup,
                   trusted_keys=keys / "gcs.pub")
     print(f"demo: 4 sitl + 4 agentd on 127.0.0.1, mission {MISSION.relative_to(ROOT)}, x{args.speedup:g} speed, "
-          f"{args.duration:.0f} s; logs in {out / 'logs'}")
+          f"{args.duration:.0f} s; logs in {out / 'logs'}; every vehicle signs what it publishes with its own key "
+          f"({fleet.mission.name} lists them; keys in {out / 'identity'})")
     injected = False
     with fleet, contextlib.ExitStack() as stack:
         if not args.no_serve:

@@ -11,6 +11,14 @@ and agentd run inside that vehicle's namespace instead: Zenoh listens on the
 namespace's bridge address (port :data:`NETNS_ZENOH_PORT`) and connects to the
 peers' addresses, MAVLink stays on the namespace's own loopback with the
 PX4-style ports, and status queries go out from the GCS namespace.
+
+With ``identity`` (the default) every vehicle of the mission gets an Ed25519
+key pair in ``workdir/identity/``, each daemon its private key
+(``--vehicle-key``), and the daemons and sitls a derived copy of the mission
+listing the public keys (``workdir/<stem>-identity.yaml``; ``fleet.mission``
+then names it, ``fleet.source_mission`` the file given, which stays untouched):
+every peer message is signed and checked, as docs/PROTOCOL.md ("Vehicle
+identity") describes. ``identity=False`` runs plain unsigned links.
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -89,12 +97,18 @@ class Fleet:
     default_ports: bool = False  # True: PX4-style 14580+N / 14540+N; False: free ports picked at start
     mav_ports: dict[int, tuple[int, int]] = field(default_factory=dict)  # vid -> (sitl port, onboard port)
     netns: "Netns | None" = None  # each vehicle in its own namespace (see the module docstring)
+    identity: bool = True  # per-vehicle keys: every peer message signed and checked (see the module docstring)
+    source_mission: Path | None = None  # the mission file given (``mission`` is its keyed copy with identity on)
     sitl: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
     agents: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
         (self.workdir / "logs").mkdir(exist_ok=True)
+        if self.source_mission is None:
+            self.source_mission = self.mission
+            if self.identity:
+                self.mission = self.with_keys(self.mission)
         if not self.zenoh_base and self.netns is None:
             self.zenoh_base = free_port_base(max(self.vehicles) + 1)
         if not self.mav_ports:
@@ -103,6 +117,33 @@ class Fleet:
             else:
                 ports = free_udp_ports(2 * len(self.vehicles))
                 self.mav_ports = {v: (ports[2 * i], ports[2 * i + 1]) for i, v in enumerate(self.vehicles)}
+
+    def key_file(self, vid: int) -> Path:
+        """Vehicle ``vid``'s private key (with identity on)."""
+        return self.workdir / "identity" / f"vehicle-{vid}.key"
+
+    def with_keys(self, source: Path) -> Path:
+        """A copy of mission ``source`` listing each vehicle's public key (``workdir/<stem>-identity.yaml``).
+
+        The key pairs are made once per workdir and reused, so every mission a
+        test hands this fleet (a restart's, an upload's) lists the same keys.
+        """
+        import yaml
+
+        from agentd.model.template import load_mission, mission_to_dict
+        from agentd.security import generate_keypair, load_signing_key, public_raw
+
+        mission = load_mission(source)
+        keys = {}
+        for v in mission.vehicles:
+            if not self.key_file(v.id).exists():
+                generate_keypair(self.key_file(v.id).parent, f"vehicle-{v.id}")
+            keys[v.id] = public_raw(load_signing_key(self.key_file(v.id)).public)
+        keyed = replace(mission, vehicles=tuple(replace(v, key=keys[v.id]) for v in mission.vehicles))
+        path = self.workdir / f"{source.stem}-identity.yaml"
+        path.write_text(f"# {source.name} with a key per vehicle (sitl.fleet.Fleet, identity on)\n"
+                        + yaml.safe_dump(mission_to_dict(keyed), sort_keys=False))
+        return path
 
     def endpoint(self, vid: int) -> str:
         if self.netns is not None:
@@ -139,6 +180,8 @@ class Fleet:
                 "--listen", self.endpoint(vid), *peers, *self.common_agentd_args, *self.agentd_args.get(vid, [])]
         if self.trusted_keys is not None:
             argv += ["--trusted-keys", str(self.trusted_keys)]
+        if self.identity:
+            argv += ["--vehicle-key", str(self.key_file(vid))]
         self.agents[vid] = self._spawn(f"agentd-{vid}", argv, vid)
 
     def start(self) -> "Fleet":
