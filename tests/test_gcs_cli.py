@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import io
 import json
 import os
@@ -12,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from agentd import wire
-from agentd.model.template import load_mission, parse_mission
-from agentd.security import Verifier, generate_keypair, load_verify_keys
+from agentd.model.template import load_mission, mission_to_dict, parse_mission
+from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw
 from agentd.testing import MemoryHub
 from agentd.transport.keys import Keys
 from gcs import commands
@@ -81,6 +82,23 @@ def test_keygen_writes_a_private_key_0600_and_prints_its_id(tmp_path, capsys):
     assert commands.main(["keygen", str(tmp_path / "k")]) == 1  # never clobbers a key silently
     assert "already exists" in capsys.readouterr().err
     assert commands.main(["keygen", str(tmp_path / "k"), "--force"]) == 0
+
+
+def test_keygen_for_a_vehicle_prints_the_mission_key_line(tmp_path, capsys):
+    assert commands.main(["keygen", str(tmp_path / "k"), "--vehicle", "3"]) == 0
+    out = capsys.readouterr().out
+    private = tmp_path / "k" / "vehicle-3.key"
+    assert stat.S_IMODE(os.stat(private).st_mode) == 0o600 and "agentd --vehicle-key" in out
+    line = next(x for x in out.splitlines() if x.startswith("mission entry:"))
+    key = line.split("key: ")[1].rstrip("}")
+    data = mission_to_dict(load_mission(EXAMPLE))
+    for v in data["vehicles"]:
+        v["key"] = key if v["id"] == 3 else "ed25519:" + base64.b64encode(bytes([v["id"]]) * 32).decode()
+    mission = parse_mission(data, source="keyed")  # the printed line is what the template takes
+    assert mission.vehicle_keys()[3] == public_raw(load_signing_key(private).public)
+    assert commands.main(["keygen", str(tmp_path / "k"), "--vehicle", "3"]) == 1  # never clobbers a key
+    assert commands.main(["keygen", str(tmp_path / "k"), "--vehicle", "0"]) == 2
+    assert "--vehicle" in capsys.readouterr().err
 
 
 def test_validate_summarises_the_mission(capsys):

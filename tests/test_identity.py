@@ -258,3 +258,22 @@ def test_a_mission_over_the_network_listing_another_key_for_us_is_refused(tmp_pa
         store.close()
 
     asyncio.run(go())
+
+
+def test_a_constraint_set_must_be_signed_by_the_vehicle_that_serves_it(tmp_path: Path) -> None:
+    keys = vehicle_keys(tmp_path)
+    mission = keyed(load_mission(EXAMPLE), keys)
+
+    async def go() -> None:
+        agent, store = _agent(tmp_path, MemoryHub(), mission, keys[1])
+        agent._accept(1, mission)
+        held = wire.ConstraintSet(vehicle=2, revision=1, commands=())
+        assert agent._merge_constraints(2, wire.encode(held)) == 0
+        assert agent._merge_constraints(2, sign_peer(held, keys[3])) == 0
+        assert agent.counters.get("dropped_unsigned") == 1 and agent.counters.get("dropped_wrong_key") == 1
+        assert agent._merge_constraints(2, sign_peer(held, keys[2])) == 0 and agent.counters["dropped_messages"] == 2
+        served = wire.decode_envelope(agent._on_constraints_query("uav/demo/v/1/constraints", None))  # type: ignore[arg-type]
+        PeerKeys(mission.vehicle_keys()).verify(served)  # what it serves carries its own signature
+        store.close()
+
+    asyncio.run(go())

@@ -132,6 +132,16 @@ def test_signed_types_are_not_encoded_or_decoded_unsigned():
     assert decode_envelope(payload).sig is None  # structurally fine; the Verifier calls it unsigned
 
 
+def test_a_vehicle_message_may_carry_its_vehicles_signature_and_still_decodes():
+    body = to_body(state())
+    payload = raw("state", body, sig=b"s" * 64, key="0123456789abcdef")  # checked by the daemon (PeerKeys), not here
+    env = decode_envelope(payload)
+    assert env.sig == b"s" * 64 and env.key == "0123456789abcdef" and env.signed_bytes == canonical("state", body)
+    assert decode(payload) == state()
+    assert reason_of(raw("state", body, sig=b"s" * 63, key="k")) == "bad_envelope"
+    assert reason_of(raw("state", body, sig=b"s" * 64, key="")) == "bad_envelope"
+
+
 @pytest.mark.parametrize("payload, reason", [
     (b"", "not_msgpack"),
     (b"\xc1", "not_msgpack"),  # never-used msgpack byte
