@@ -219,13 +219,15 @@ def status_of(fleet, timeout: float = 3.0) -> dict[int, dict]:
 
 
 def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int, size: int,
-        agentd_args: tuple[str, ...] = (), tag: str = "") -> dict[str, Any]:
+        agentd_args: tuple[str, ...] = (), tag: str = "", identity: bool = True) -> dict[str, Any]:
+    """``identity``: every peer message signed and checked (the launcher's default; bench_identity.py compares)."""
     from sitl.fleet import Fleet
 
     fleet = Fleet(mission=mission_for(n, workdir), workdir=workdir / f"fleet-{n}{tag}", vehicles=list(range(1, n + 1)),
-                  speedup=speedup, common_agentd_args=list(agentd_args))
+                  speedup=speedup, common_agentd_args=list(agentd_args), identity=identity)
     t0 = time.monotonic()
-    out: dict[str, Any] = {"daemons": n, "speedup": speedup, "seconds": seconds, "agentd_args": list(agentd_args)}
+    out: dict[str, Any] = {"daemons": n, "speedup": speedup, "seconds": seconds, "agentd_args": list(agentd_args),
+                           "identity": identity}
     with fleet:
         meshed_epoch = None
         while time.monotonic() - t0 < 90 + 4 * n:

@@ -4,10 +4,14 @@ Every Zenoh handler here runs on the asyncio loop (the transport guarantees
 it). Each payload is decoded and validated; anything malformed is dropped,
 counted and logged, never fatal. GCS missions and commands must pass the
 ``Verifier`` (trusted Ed25519 key, this fleet, fresh revision) and then the
-daemon's own checks (addressee, mission revision, a well-formed zone or
-template); only a message that passed them all advances the replay guard. Valid messages become
-perceptions on the agent's queue; peer proposals also go straight to the
-negotiation inbox, so a negotiation in progress never waits behind the queue.
+daemon's own checks (addressee, mission revision, a well-formed zone, goal or
+template); only a message that passed them all advances the replay guard.
+When the mission lists vehicle keys, a peer's message must also be signed by
+the vehicle it names and be newer than its last (``_decoded``, ``_fresh``;
+docs/PROTOCOL.md "Vehicle identity"), and only such verified word keeps a peer
+present. Valid messages become perceptions on the agent's queue; peer
+proposals also go straight to the negotiation inbox, so a negotiation in
+progress never waits behind the queue.
 """
 
 from __future__ import annotations
