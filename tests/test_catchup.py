@@ -30,10 +30,19 @@ from agentd.store import StateStore
 SQUARE = [[10.0, 10.0], [20.0, 10.0], [20.0, 20.0], [10.0, 20.0]]
 
 
+class _Mission:
+    """A mission as these rules read it: one listing no vehicle keys (peer messages unsigned; tests/test_identity.py)."""
+
+    vehicles: tuple[object, ...] = ()
+
+    def vehicle_keys(self) -> dict[int, bytes]:
+        return {}
+
+
 @dataclass
 class _Beliefs:
     revision: int = 3
-    mission: object | None = "a mission"
+    mission: object | None = _Mission()
 
 
 class Vehicle(Inbound, Catchup):
@@ -41,6 +50,7 @@ class Vehicle(Inbound, Catchup):
 
     def __init__(self, verifier: Verifier, store: StateStore, *, vid: int = 2, issued_at: float | None = 1000.0) -> None:
         self.vid, self.verifier, self.store = vid, verifier, store
+        self.vehicle_key = None  # unkeyed mission: nothing signed
         self.beliefs = _Beliefs()
         self.counters = {"rejected_gcs": 0, "dropped_messages": 0}
         self.zone_commands = ZoneCommands(template={("nfz", "block-a")})

@@ -43,7 +43,7 @@ from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
 from agentd.negotiation import Negotiator, Outcome, Proposal, make_negotiator
 from agentd.planning.itinerary import Itinerary, VehicleSituation
-from agentd.security import ReplayGuard, SigningKey, Verifier, identity_problem, sign_peer
+from agentd.security import ReplayGuard, SigningKey, Verifier, identity_problem
 from agentd.store import StateStore
 from agentd.timing import TimingMonitor
 from agentd.timing.network import IntentionNetwork
@@ -536,12 +536,6 @@ class Agent(Inbound, Catchup):
         assert b.problem is not None and b.mission is not None
         msg = to_wire(p, b.problem, b.mission, b.revision, self.clock.now())
         await self.transport.publish(self.keys.proposal(self.vid), self.encode(msg))
-
-    def encode(self, msg: wire.Message) -> bytes:
-        """One of our messages for the wire: signed with our key when the mission lists vehicle keys."""
-        if self.vehicle_key is not None and self.peer_keys() is not None:
-            return sign_peer(msg, self.vehicle_key)
-        return wire.encode(msg)
 
     # ---------------------------------------------------------------- queries
 

@@ -33,7 +33,7 @@ from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_goal, parse_mission, parse_no_fly_zone, parse_threat
-from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem
+from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem, sign_peer
 
 log = logging.getLogger("agentd.agent")
 M = TypeVar("M")
@@ -149,6 +149,12 @@ class Inbound(Host):
             raw = mission.vehicle_keys()
             cached = self._peer_keys = (mission.vehicles, PeerKeys(raw) if raw else None)
         return cached[1]
+
+    def encode(self, msg: wire.Message) -> bytes:
+        """One of our messages for the wire: signed with our key when the mission lists vehicle keys."""
+        if self.vehicle_key is not None and self.peer_keys() is not None:
+            return sign_peer(msg, self.vehicle_key)
+        return wire.encode(msg)
 
     def _fresh(self, what: str, msg: wire.Proposal | wire.VehicleState | wire.Observation) -> bool:
         """With identity on: a verified message newer than the sender's last (else dropped as ``replayed``).

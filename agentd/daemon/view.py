@@ -37,7 +37,7 @@ from agentd.daemon.zones import ZoneCommands
 from agentd.daemon.scheduler import Reaction
 from agentd.negotiation import Outcome, Proposal
 from agentd.planning.itinerary import Itinerary, VehicleSituation
-from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verifier
+from agentd.security import ReplayGuard, SigningKey, Verifier
 from agentd.store import StateStore
 from agentd.transport.base import Transport
 from agentd.transport.keys import Keys
@@ -137,7 +137,6 @@ class HandlerHost(Protocol):
 
     def encode(self, msg: wire.Message) -> bytes: ...  # signed with our key when the mission lists vehicle keys
 
-    def peer_keys(self) -> PeerKeys | None: ...  # the mission's vehicle keys (None: it lists none)
 
     def _refuse(self, event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None: ...
 
