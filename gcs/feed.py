@@ -6,9 +6,10 @@ the same code as every other ``gcs`` command) that stays open. Vehicle
 queryables are polled every :data:`STATUS_PERIOD_S` (counters, zones in force,
 the waypoints each autopilot holds); the vehicles' constraint sets every
 :data:`ZONES_PERIOD_S`, so zones added by any operator (``gcs nfz add`` in a
-terminal too) are drawn, each signature checked with the GCS public key. A
-malformed message is dropped, counted and logged; nothing a vehicle sends can
-stop the feed.
+terminal too) are drawn, each signature checked with the GCS public key. When
+the mission lists vehicle keys, a state or observation counts only if the
+vehicle it names signed it. A malformed message is dropped, counted and
+logged; nothing a vehicle sends can stop the feed.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from agentd import wire
 from agentd.daemon.catchup import CONSTRAINT_KINDS, active_zones
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_mission
-from agentd.security import Verifier
+from agentd.security import PeerKeys, Verifier
 from agentd.transport.base import Closeable, TransportError
 from gcs.link import Link
 from gcs.live import FleetView
@@ -43,6 +44,8 @@ class Feed:
         self.counters = view.counters
         self._decls: list[Closeable] = []
         self._tasks: list[asyncio.Task[None]] = []
+        self._keys_of: object = None  # the mission's vehicles tuple the keys below were made from
+        self._keys: PeerKeys | None = None
 
     def start(self) -> None:
         k, t = self.link.keys, self.link.transport
@@ -64,7 +67,9 @@ class Feed:
         log.warning("serve.dropped key=%s reason=%s", key, why)
 
     def _decoded(self, key: str, payload: bytes, kind: type) -> Any:
+        """A ``kind`` message of the key's vehicle, signed by it when the mission lists vehicle keys; else dropped."""
         try:
+            env = wire.decode_envelope(payload)
             msg = wire.decode(payload)
         except PeerProtocolError as e:
             self._drop(key, str(e))
@@ -73,7 +78,26 @@ class Feed:
         if not isinstance(msg, kind) or info is None or getattr(msg, "vehicle", None) != info.vehicle:
             self._drop(key, f"expected a {kind.TYPE} from the vehicle of the key, got {msg.TYPE}")
             return None
+        keys = self._peer_keys()
+        if keys is not None:  # the map shows only what the vehicle itself said (docs/PROTOCOL.md "Vehicle identity")
+            try:
+                if msg.vehicle not in keys:
+                    raise wire.MessageRejected("unknown_vehicle", f"vehicle {msg.vehicle} is not in the mission")
+                keys.verify(env)
+            except wire.MessageRejected as e:
+                self._drop(key, str(e))
+                return None
         return msg
+
+    def _peer_keys(self) -> PeerKeys | None:
+        """The vehicle keys of the mission on the map (None when it lists none, or there is none yet)."""
+        mission = self.view.mission
+        if mission is None:
+            return None
+        if self._keys_of is not mission.vehicles:
+            raw = mission.vehicle_keys()
+            self._keys_of, self._keys = mission.vehicles, PeerKeys(raw) if raw else None
+        return self._keys
 
     def _on_state(self, key: str, payload: bytes) -> None:
         msg = self._decoded(key, payload, wire.VehicleState)

@@ -20,7 +20,8 @@ import pytest
 
 from agentd import wire
 from agentd.model.template import load_mission
-from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, sign_message
+from agentd.security import (Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw, sign_message,
+                             sign_peer)
 from agentd.testing import MemoryHub
 from agentd.transport.keys import Keys
 from gcs import actions, commands, messages
@@ -277,6 +278,29 @@ async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path
             await asyncio.sleep(0.02)
         assert s.view.counters["dropped"] == 3 and not s.task.done()
         assert s.view.vehicles[1].state is None  # nothing of the forged state was taken
+
+
+@sync
+async def test_with_vehicle_keys_in_the_mission_the_map_shows_only_what_each_vehicle_signed(tmp_path: Path) -> None:
+    keys = {v: load_signing_key(generate_keypair(tmp_path / "ids", f"vehicle-{v}")[0]) for v in (1, 2, 3, 4)}
+    s = Served(tmp_path, token=None)
+    s.view = FleetView(replace(MISSION, vehicles=tuple(replace(v, key=public_raw(keys[v.id].public))
+                                                       for v in MISSION.vehicles)))
+    async with s:
+        t = s.hub.transport("rogue")
+        await t.publish(K.state(1), wire.encode(state(1, 400.0, 400.0)))  # unsigned
+        await t.publish(K.state(1), sign_peer(state(1, 400.0, 400.0), keys[2]))  # vehicle 2 speaking for 1
+        for _ in range(100):
+            if s.view.counters["dropped"] >= 2:
+                break
+            await asyncio.sleep(0.02)
+        assert s.view.counters["dropped"] == 2 and s.view.vehicles[1].state is None
+        await t.publish(K.state(1), sign_peer(state(1, 10.0, 20.0), keys[1]))
+        for _ in range(100):
+            if s.view.vehicles[1].state is not None:
+                break
+            await asyncio.sleep(0.02)
+        assert s.view.vehicles[1].state is not None and s.view.vehicles[1].state.position == (10.0, 20.0)
 
 
 @sync
