@@ -24,6 +24,7 @@ the agreed visits by uploading MAVLink missions to the autopilot.
 Examples:
   agentd --id 1 --mission deploy/missions/example.yaml --state-dir /var/lib/agentd
   agentd --id 2 --zenoh-config deploy/zenoh/peer.json5 --mavlink udpin:127.0.0.1:14542
+  agentd --id 3 --mission site.yaml --vehicle-key keys/vehicle-3.key   (the mission lists vehicle keys)
   agentd verify --deadline 10 --planning 4     (timing verification, see agentd verify --help)
 """
 
