@@ -374,3 +374,50 @@ def test_joining_a_slot_does_not_begin_with_the_target_just_observed() -> None:
                                                                     at_target=k),
                      previous=None, last_obs=seen, alive=frozenset({1}))
     assert send.proposal.itinerary.visits and send.proposal.itinerary.visits[0].target != k
+
+
+def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_late() -> None:
+    """After a plan a vehicle may fly a minute to its slot; re-planning meanwhile sent the fleet on new first legs."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+
+    pb = paper_problem(4)
+    negs, _ = _shared_route_pair(pb)
+    neg = negs[1]
+    k = neg.plan.groups[0].route[0]
+    gap = neg._gaps[k]
+    stale = int(max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS))
+    held = Visit(target=k, arrive=4 * stale, done=4 * stale + pb.t_obs)  # committed, on a long leg
+
+    def epoch(now: int, committed: Visit | None = held) -> None:
+        seen = [now - 1] * pb.n
+        seen[k] = 0  # never observed: stale by its gap alone from step ``stale`` on
+        neg.begin(epoch=now, now=now, situation=VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0,
+                                                                 committed=committed),
+                  previous=None, last_obs=seen, alive=frozenset({1}))
+
+    epoch(2 * stale)
+    assert neg.stale_plans == 0  # held, and not late
+    epoch(held.done + stale + 1)
+    assert neg.stale_plans == 1  # held, but that visit is stale itself: the plan is not serving it
+
+
+def test_a_target_a_peer_holds_is_not_stale_while_that_visit_is_on_time() -> None:
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+
+    pb = paper_problem(4)
+    negs, _ = _shared_route_pair(pb)
+    neg = negs[1]
+    k = neg.plan.groups[0].route[0]
+    gap = neg._gaps[k]
+    stale = int(max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS))
+    now = 2 * stale
+    seen = [now - 1] * pb.n
+    seen[k] = 0
+    peer = Itinerary(vehicle=2, visits=(Visit(target=k, arrive=now + 50, done=now + 50 + pb.t_obs),), committed=True)
+    situation = VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0)
+    before = stale - 2  # not stale yet: the peer announces its commitment
+    neg.begin(epoch=before, now=before, situation=situation, previous=None, last_obs=seen, alive=frozenset({1, 2}))
+    neg.on_proposals([Proposal(vehicle=2, epoch=before, round=1, itinerary=peer)], alive=frozenset({1, 2}))
+    assert neg.stale_plans == 0
+    neg.begin(epoch=now, now=now, situation=situation, previous=None, last_obs=seen, alive=frozenset({1, 2}))
+    assert neg.stale_plans == 0

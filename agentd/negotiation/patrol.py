@@ -332,6 +332,10 @@ class PatrolNegotiator:
         ``max(STALE_FACTOR x gap, gap + STALE_SLACK_STEPS)``: 16 vehicles on 8
         targets plan gaps of about 6 s, which real flight (epochs, uploads)
         overruns by that much at random; 2.5 x alone re-planned every 16 s.
+        A target some vehicle holds a commitment to is not stale until that visit
+        is itself that late: after a plan, a vehicle may fly a minute to its slot,
+        and 16 vehicles re-planned every 36 s while their first legs were flown,
+        which sent them on new first legs.
         """
         if self.plan is None or not self._gaps:
             return
@@ -341,11 +345,24 @@ class PatrolNegotiator:
 
         if now - self._installed_at < stale(max(self._gaps.values())):
             return
+        held = self._held_visits()
         for k, gap in self._gaps.items():
             if k < len(last_obs) and now - last_obs[k] > stale(gap):
+                if k in held and now <= held[k] + stale(gap):
+                    continue  # a vehicle holds it, on a long leg to it: the plan serves it, however late
                 self.plan_key = None  # the next aligned epoch rebuilds it
                 self.stale_plans += 1
                 return
+
+    def _held_visits(self) -> dict[int, int]:
+        """Targets some vehicle holds a commitment to (mine or one announced), and when that visit completes."""
+        held: dict[int, int] = {}
+        mine = self._situation.committed if self._situation is not None else None
+        visits = [mine] if mine is not None else []
+        visits += [it.visits[0] for vid, it in self.known.items() if vid != self.vehicle and it.committed and it.visits]
+        for v in visits:
+            held[v.target] = max(held.get(v.target, v.done), v.done)
+        return held
 
     # ---------------------------------------------------------------- the exchange
 
