@@ -262,3 +262,39 @@ def test_the_loop_never_waits_for_the_disk(tmp_path: Path, monkeypatch: pytest.M
     asyncio.run(asyncio.wait_for(go(), 30.0))
     assert synced, "nothing was written to disk"
     assert "MainThread" not in synced, f"fsync on the event loop's thread: {synced}"
+
+
+def test_garbage_is_collected_between_epochs_and_the_collector_given_back(tmp_path: Path) -> None:
+    """Automatic collection is off while the agent flies (collector.py); cyclic garbage still goes, every epoch."""
+    import gc
+    import weakref
+
+    class Node:
+        pass
+
+    verifier = Verifier({}, fleet="demo")
+    assert gc.isenabled()
+
+    async def go() -> None:
+        hub = MemoryHub()
+        autopilot = FakeAutopilot()
+        agent, store = _agent(tmp_path, hub, verifier, autopilot)
+        reporting = asyncio.create_task(autopilot.report())
+        running = asyncio.create_task(agent.run())
+        try:
+            await until(lambda: agent.driver.counters["epochs"] >= 1, 5.0, what="a first epoch")
+            assert not gc.isenabled()  # no collection lands inside an intention
+            cycle = Node()
+            cycle.me = cycle  # type: ignore[attr-defined]
+            gone = weakref.ref(cycle)
+            del cycle
+            await until(lambda: gone() is None, 3.0, what="the cycle collected at an epoch's middle")
+            assert agent.status()["gc"]["passes"] >= 1
+        finally:
+            agent.stop()
+            await asyncio.wait_for(running, 5.0)
+            reporting.cancel()
+            store.close()
+
+    asyncio.run(asyncio.wait_for(go(), 30.0))
+    assert gc.isenabled()  # given back to the process

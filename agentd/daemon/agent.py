@@ -27,6 +27,7 @@ from agentd.autopilot import MAV_CMD_NAV_WAYPOINT, Autopilot
 from agentd.clock import FleetClock
 from agentd.daemon.beliefs import Beliefs, install_mission, revise
 from agentd.daemon.catchup import Catchup
+from agentd.daemon.collector import Collector
 from agentd.daemon.config import DaemonConfig
 from agentd.daemon.flight import FlightDirector, safe_path
 from agentd.daemon.inbound import Inbound
@@ -59,6 +60,7 @@ FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, accelera
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
 PRESENCE_EPOCHS = 4  # identity on: a peer silent (no verified message) this many epochs or state periods is gone
 PATROL_WAIT_SHARE = 0.75  # of the Planning budget, the longest the patrol exchange waits for the peers' proposals
+GC_SKIP_MAX = 3  # epochs the garbage collection may wait for a reaction still running at mid-epoch
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
 
 
@@ -82,6 +84,7 @@ class Agent(Inbound, Catchup):
         self.library = Library()
         self.inbox = Inbox()
         self.monitor = TimingMonitor(network)
+        self.collector = Collector()
         self.scheduler = Scheduler(network, {"Reactive": Reactive(self), "SafePath": SafePath(self),
                                              "Planning": Planning(self), "Broker": Broker(self)}, self.monitor)
         self.negotiator: Negotiator | None = None
@@ -163,15 +166,19 @@ class Agent(Inbound, Catchup):
         self.autopilot.on_reached(lambda seq: self.queue.put_nowait(ItemReached(seq=seq)))
         if self.beliefs.mission is None:
             await self._recover_mission_from_peers()
-        loops = (self._reactive_loop, self._epoch_loop, self._state_loop, self._persist_loop)
+        loops = (self._reactive_loop, self._epoch_loop, self._state_loop, self._persist_loop, self._gc_loop)
         self._tasks = [asyncio.create_task(self._supervised(f)) for f in loops]
+        self.collector.take_over()  # from here on, cyclic garbage is collected between epochs (collector.py)
         log.info("agent.started vehicle=%d fleet=%s mission=%s revision=%d", self.vid, self.config.fleet,
                  self.beliefs.mission.name if self.beliefs.mission else None, self.beliefs.revision)
 
     async def run(self) -> None:
-        await self.start()
-        await self._stop.wait()
-        await self.shutdown()
+        try:
+            await self.start()
+            await self._stop.wait()
+            await self.shutdown()
+        finally:
+            self.collector.close()  # also when cancelled: the process gets its automatic collector back
 
     def stop(self) -> None:
         self._stop.set()
@@ -190,6 +197,7 @@ class Agent(Inbound, Catchup):
         await self._save_state()
         for d in self._decls:
             d.close()
+        self.collector.close()
         log.info("agent.stopped vehicle=%d", self.vid)
 
     async def _save_state(self) -> None:
@@ -266,6 +274,23 @@ class Agent(Inbound, Catchup):
                                     constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()))
             await self.transport.publish(self.keys.state(self.vid), self.encode(msg))
             self._published = msg
+
+    async def _gc_loop(self) -> None:
+        """Collect cyclic garbage at the middle of every epoch, when no reaction runs (``collector.py``)."""
+        skipped = 0
+        while True:
+            mission = self.beliefs.mission
+            if mission is None:
+                await asyncio.sleep(1.0)
+            else:
+                now = self.clock.now()
+                middle = (epoch_of(now, mission.epoch_s) + 0.5) * mission.epoch_s
+                await asyncio.sleep(self.clock.wall_delay(middle - now if middle > now else middle + mission.epoch_s - now))
+                if self.scheduler.active != "idle" and skipped < GC_SKIP_MAX:
+                    skipped += 1  # a reaction overran into the middle of the epoch: not now
+                    continue
+            skipped = 0
+            self.collector.run()
 
     async def _persist_loop(self) -> None:
         """Every 2 s, counters and replay guard to disk when they changed, on the store's writer thread."""
@@ -597,6 +622,7 @@ class Agent(Inbound, Catchup):
             "low_fuel": b.low_fuel,
             "counters": self.all_counters(),
             "timing": self.monitor.snapshot(),
+            "gc": self.collector.snapshot(),
             "round_ms": self.driver.last_round_ms[-20:],
             "negotiation_ms": percentiles(self.driver.epoch_ms),
             "negotiator": self.negotiator.kind if self.negotiator is not None else None,
