@@ -10,7 +10,9 @@ threat). Measured in one process, in this order:
    also one at a time on all 200 (about half a minute);
 2. **set-up at full size**: ``Geometry.from_mission`` + ``Problem`` on 200 targets;
 3. **one batch run** of ``--horizon`` steps (decentralized by default), with a
-   progress line every few seconds from inside the run.
+   progress line every few seconds from inside the run, then the run's
+   section 5.3 metrics and a digest of its log and trajectories (a speed-up
+   must leave both unchanged).
 
 Wall and CPU seconds are both reported: CPU is what the code costs when the
 shared machine takes the core away. Targets (issue 11): set-up <= 5 s, the
@@ -22,6 +24,7 @@ shared machine takes the core away. Targets (issue 11): set-up <= 5 s, the
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -29,7 +32,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from agentd.model.eci import event_models
 from agentd.model.geometry import Geometry
+from agentd.model.metrics import run_metrics
 from agentd.model.mission import Mission
 from agentd.model.problem import Problem
 from agentd.model.template import load_mission
@@ -68,6 +73,20 @@ def one_at_a_time(mission: Mission) -> None:
 def batched(mission: Mission) -> Problem:
     """Geometry and Problem as the daemon and the simulator build them now."""
     return Problem(mission, Geometry.from_mission(mission))
+
+
+def outcome(problem: Problem, result: batch.SimResult) -> dict:
+    """The run's section 5.3 metrics and a digest of its log and trajectories.
+
+    A speed-up must leave both unchanged: comparing them before and after is
+    how a change to the planning core or the simulator shows it kept the
+    behaviour (the digest covers every observation and every position).
+    """
+    metrics = run_metrics(event_models(problem.mission), problem.mission.beta, result.observations(),
+                          result.horizon).as_dict()
+    digest = hashlib.sha256(repr(result.log).encode())
+    digest.update(result.trajectories.tobytes())
+    return {"metrics": metrics, "digest": digest.hexdigest()[:16]}
 
 
 def strategy(name: str, problem: Problem, seed: int):
@@ -126,12 +145,16 @@ def main(argv: list[str] | None = None) -> int:
         bar.close()
         stats = result.stats
         row = {"horizon": args.horizon, "wall_s": w, "cpu_s": c, "observations": len(result.log),
-               "epochs": stats.epochs, "planner_calls": stats.planner_calls}
+               "epochs": stats.epochs, "planner_calls": stats.planner_calls, **outcome(problem, result)}
         if name == "decentralized":
             row.update(target_s=TARGET_RUN_S, **{"pass": w <= TARGET_RUN_S})
         report["runs"][name] = row
         print(f"{name}: {args.horizon} steps in {w:.1f} s wall, {c:.1f} s CPU; {stats.epochs} epochs, "
               f"{stats.planner_calls} planner calls, {len(result.log)} observations", flush=True)
+        m = row["metrics"]
+        print(f"  metrics: mean ECI {m['eci_mean']!r}, ECI_worst {m['eci_worst']!r}, idle_worst {m['idle_worst']}, "
+              f"t_exp {m['t_exp']}, worst utility {m['utility_worst']!r}; log+trajectory digest {row['digest']}",
+              flush=True)
 
     print(f"\n{'figure':44s} {'issue 11 (before)':>18s} {'now':>10s} {'target':>8s}")
     print(f"{'set-up, 16 x 200 with zones (s)':44s} {'~45':>18s} {report['setup']['wall_s']:10.2f} {'<= 5':>8s}")
