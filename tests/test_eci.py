@@ -39,6 +39,25 @@ def test_gain_matches_the_definition_for_every_model() -> None:
             assert um.gain(k, last, obs, end) == pytest.approx(expected, rel=1e-9, abs=1e-15)
 
 
+def test_window_sums_give_gain_exactly_where_they_are_offered() -> None:
+    # the micro planner evaluates gain inline from these sums: the float must be the very same
+    lin_pieces = EventModel(starts=(0, 40), p=(1e-4, 1e-3), linear=True, c=2.0)
+    um = UtilityModel((CONST, LINEAR, PIECES, lin_pieces), beta=0.8)
+    for k in range(4):
+        for last, end in [(0, 20), (3, 30), (0, 39), (41, 100), (10, 60)]:
+            um.gain(k, last, last + 1, end)  # grow the tables as far as gain itself would
+            sums = um.window_sums(k, last, end)
+            if k == 2 or (k == 3 and last < 40 <= end - 1):
+                assert sums is None  # constant cost over pieces, or a linear rate change inside the gap: no table
+                continue
+            assert sums is not None, (k, last, end)
+            pre, pre_b = sums
+            for obs in range(last + 1, end + 1):
+                assert pre[end - obs] - (pre_b - pre[obs - last - 1]) == um.gain(k, last, obs, end)
+    fresh = UtilityModel((CONST,), beta=0.8)
+    assert fresh.window_sums(0, 0, 60) is None  # nothing cached yet: gain must be asked
+
+
 def test_gain_rewards_neglected_targets_and_is_zero_outside_the_window() -> None:
     um = UtilityModel((CONST,), beta=0.8)
     assert um.gain(0, 0, 30, 60) > um.gain(0, 25, 30, 60) > 0

@@ -3,7 +3,9 @@
 ``Problem`` is built once per mission revision (and again when a no-fly zone or
 threat is added) from a ``Mission`` and a geometry. It precomputes what every
 planning call needs: leg times between targets in whole steps, leg lengths,
-threat exposure per leg, and the distance from each target to each home.
+threat exposure per leg, and the distance from each target to each home
+(and, per target, the others ordered by leg time, for the micro planner's
+reachability test).
 """
 
 from __future__ import annotations
@@ -14,6 +16,15 @@ from typing import Protocol, Sequence
 
 from agentd.model.eci import UtilityModel, event_models
 from agentd.model.mission import Mission, Point
+
+
+def reach_order(steps: Sequence[int]) -> tuple[list[int], list[int]]:
+    """The targets ordered by ``steps`` (ties by index) and their steps in that order.
+
+    The targets reachable within ``b`` steps are then ``order[:bisect_right(sorted_steps, b)]``.
+    """
+    order = sorted(range(len(steps)), key=steps.__getitem__)
+    return order, [steps[k] for k in order]
 
 
 class GeometryLike(Protocol):
@@ -97,6 +108,11 @@ class Problem:
             self.leg_steps[a][b] = self.leg_steps[b][a] = self.steps_for(d)
             if exposure is not None:
                 self.leg_exposure[a][b] = self.leg_exposure[b][a] = exposure[i]
+        # per target, every target ordered by leg time from it: the micro planner bisects a row to
+        # find the targets a node can still reach inside the window instead of testing each one
+        rows = [reach_order(row) for row in self.leg_steps]
+        self.reach_order: list[list[int]] = [order for order, _ in rows]
+        self.reach_steps: list[list[int]] = [steps for _, steps in rows]
         self.home_m: dict[int, list[float]] = {}
         at = len(index)
         for vid, _ in homes:

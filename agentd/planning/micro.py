@@ -13,17 +13,27 @@ keep the best itinerary found. The merit is the mission's ``planner.rank``:
 the score itself (``total``, the paper's) or the score-rate (``rate``), see
 ``Itinerary.merit``. ``max_expansions`` bounds the work
 deterministically; the daemon also cuts it at its deadline.
+
+Speed (the search is the cost of a batch run and of the daemon's Planning
+step): a node looks only at the targets it can still reach inside the window,
+a prefix of its row ordered by leg time (``Problem.reach_order``) found by
+bisection; a child waits in the queue as a plain tuple and becomes a node only
+when it is expanded or yielded; its gain is ``UtilityModel.gain``'s cached
+sums evaluated inline (``UtilityModel.window_sums``); ``best_plan`` builds
+only the last ``Itinerary``. The children, their numbering and every float
+are those of the plain search (tests/test_planner.py keeps one to compare).
 """
 
 from __future__ import annotations
 
 import heapq
+from bisect import bisect_right
 from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
 
 from agentd.errors import PlanningError
 from agentd.model.mission import Rank
-from agentd.model.problem import Problem
+from agentd.model.problem import Problem, reach_order
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 
 
@@ -43,19 +53,151 @@ class PlanRequest:
 
 
 class _Node:
-    __slots__ = ("score", "utility", "exposure", "metres", "time", "at", "fuel", "mask", "visits")
+    """A partial itinerary; its visits are kept as a parent chain and built only for the itineraries yielded."""
 
-    def __init__(self, score: float, utility: float, exposure: float, metres: float, time: int,
-                 at: int, fuel: float, mask: int, visits: tuple[Visit, ...]) -> None:
-        self.score = score
+    __slots__ = ("utility", "exposure", "metres", "time", "at", "fuel", "mask", "arrive", "parent")
+
+    def __init__(self, utility: float, exposure: float, metres: float, time: int, at: int, fuel: float, mask: int,
+                 arrive: int, parent: "_Node | None") -> None:
         self.utility = utility
         self.exposure = exposure
         self.metres = metres
-        self.time = time
-        self.at = at
+        self.time = time  # when the last visit's observation completes (or the start)
+        self.at = at  # the last visit's target (or where the search starts, -1 for a free position)
         self.fuel = fuel
-        self.mask = mask
-        self.visits = visits
+        self.mask = mask  # bit k: target k is among the visits
+        self.arrive = arrive
+        self.parent = parent  # None for the root, whose own fields are not a visit
+
+    def visits(self) -> tuple[Visit, ...]:
+        """The visits from the root to this node, in order."""
+        chain: list[Visit] = []
+        node: _Node | None = self
+        while node is not None and node.parent is not None:
+            chain.append(Visit(target=node.at, arrive=node.arrive, done=node.time))
+            node = node.parent
+        return tuple(reversed(chain))
+
+
+class _Search:
+    """One planning call's set-up and its best-first search (``plan`` and ``best_plan`` share it)."""
+
+    def __init__(self, problem: Problem, request: PlanRequest) -> None:
+        sit = request.situation
+        self.problem, self.request, self.vid = problem, request, sit.vehicle
+        self.home_m = problem.home_m.get(self.vid)
+        if self.home_m is None:
+            raise PlanningError(f"vehicle {self.vid} has no home in the mission")
+        burn = problem.fuel.burn_per_m
+        self.prefix: tuple[Visit, ...] = ()
+        self.fuel = sit.fuel
+        if sit.committed is not None:
+            c = sit.committed
+            self.prefix = (c,)
+            self.start_time, self.at = c.done, c.target
+            if sit.at_target != c.target:
+                self.fuel -= burn * problem.geometry.distance(sit.position, problem.positions[c.target])
+        else:
+            self.start_time, self.at = request.now, (sit.at_target if sit.at_target is not None else -1)
+        at = self.at
+        if at >= 0:
+            self.first = (problem.leg_m[at], problem.leg_steps[at], problem.leg_exposure[at])
+            self.first_order = (problem.reach_order[at], problem.reach_steps[at])
+        else:
+            self.first = problem.legs_from(sit.position)
+            self.first_order = reach_order(self.first[1])
+        skip = {v.target for v in self.prefix} | ({at} if at >= 0 else set())
+        candidates = sorted(k for k in request.candidates if k not in skip)
+        if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
+            bad = [k for k in candidates if not 0 <= k < problem.n]
+            raise PlanningError(f"candidate targets {bad} are not targets of the problem (0..{problem.n - 1})")
+        self.candidates = candidates
+        self.blocked = (1 << problem.n) - 1  # bit k: target k is not a candidate
+        for k in candidates:
+            self.blocked &= ~(1 << k)
+
+    def itinerary(self, node: _Node) -> Itinerary:
+        return Itinerary(vehicle=self.vid, visits=self.prefix + node.visits(), committed=bool(self.prefix),
+                         utility=node.utility, exposure=node.exposure, flight_m=node.metres,
+                         span=node.time - self.start_time)
+
+    def improving(self, stop: Callable[[], bool] | None) -> Iterator[_Node]:
+        """The root, then every node whose merit beats the best so far, in the order they are found.
+
+        The queue holds ``(-rate, counter, parent, target, utility, exposure)``: a
+        child becomes a ``_Node`` only when it is expanded or yielded, most never are.
+        """
+        problem, request = self.problem, self.request
+        window_end = request.now + problem.t_w
+        burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
+        home_m, start_time, blocked = self.home_m, self.start_time, self.blocked
+        first_m, first_steps, first_x = self.first
+        first_order, first_order_steps = self.first_order
+        leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
+        max_expansions = request.max_expansions
+        orders, orders_steps = problem.reach_order, problem.reach_steps
+        last_obs = request.last_obs
+        t_obs = problem.t_obs
+        gain, window_sums = problem.utility.gain, problem.utility.window_sums
+        sums = {k: window_sums(k, last_obs[k], window_end) for k in self.candidates}
+        by_rate = problem.rank is Rank.RATE
+
+        node = _Node(0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
+        best_merit = 0.0
+        yield node
+        counter = 0
+        heap: list[tuple[float, int, _Node, int, float, float]] = []
+        expansions = 0
+        while True:  # node: the root first, then the best of the queue
+            if stop is not None and stop():
+                return
+            expansions += 1
+            at, time, fuel, utility0, exposure0 = node.at, node.time, node.fuel, node.utility, node.exposure
+            if at >= 0:
+                row_m, row_steps, row_x = leg_m[at], leg_steps[at], leg_x[at]
+                order, order_steps = orders[at], orders_steps[at]
+            else:
+                row_m, row_steps, row_x = first_m, first_steps, first_x
+                order, order_steps = first_order, first_order_steps
+            # Only the targets the node can still reach inside the window (time + steps + t_obs
+            # <= window_end): a prefix of its row ordered by leg time, found by bisection, instead of
+            # testing every candidate; visited in index order, the order the children are numbered in.
+            reachable = order[:bisect_right(order_steps, window_end - t_obs - time)]
+            skip = node.mask | blocked
+            for k in sorted(reachable):
+                if skip >> k & 1:
+                    continue
+                done = time + row_steps[k] + t_obs
+                fuel_left = fuel - burn * row_m[k]
+                if fuel_on and fuel_left - burn * home_m[k] < f_min:
+                    continue
+                lk = last_obs[k]
+                ws = sums[k]
+                if ws is not None and done > lk:  # gain's cached sums, inline (UtilityModel.window_sums)
+                    pre, pre_b = ws
+                    g = pre[window_end - done] - (pre_b - pre[done - lk - 1])
+                else:
+                    g = gain(k, lk, done, window_end)
+                utility = utility0 + g
+                exposure = exposure0 + row_x[k]
+                score = utility - exposure
+                rate = score / (done - start_time + 1)
+                if (rate if by_rate else score) > best_merit:
+                    best_merit = rate if by_rate else score
+                    arrive = time + row_steps[k]
+                    yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, node.mask | (1 << k),
+                                arrive, node)
+                counter += 1
+                heapq.heappush(heap, (-rate, counter, node, k, utility, exposure))
+            if not heap or expansions >= max_expansions:
+                return
+            # the next node to expand, made from its parent by the arithmetic of its expansion above
+            _, _, parent, k, utility, exposure = heapq.heappop(heap)
+            at = parent.at
+            row_m, row_steps = (leg_m[at], leg_steps[at]) if at >= 0 else (first_m, first_steps)
+            arrive = parent.time + row_steps[k]
+            node = _Node(utility, exposure, parent.metres + row_m[k], arrive + t_obs, k, parent.fuel - burn * row_m[k],
+                         parent.mask | (1 << k), arrive, parent)
 
 
 def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
@@ -64,92 +206,22 @@ def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | N
     ``stop`` is asked before every expansion; when it answers True the search
     ends (the daemon's cut at the Planning budget, from another thread).
     """
-    sit = request.situation
-    vid = sit.vehicle
-    window_end = request.now + problem.t_w
-    fuel_model = problem.fuel
-    burn = fuel_model.burn_per_m
-    home_m = problem.home_m.get(vid)
-    if home_m is None:
-        raise PlanningError(f"vehicle {vid} has no home in the mission")
-    prefix: tuple[Visit, ...] = ()
-    fuel = sit.fuel
-    if sit.committed is not None:
-        c = sit.committed
-        prefix = (c,)
-        start_time, at = c.done, c.target
-        if sit.at_target != c.target:
-            fuel -= burn * problem.geometry.distance(sit.position, problem.positions[c.target])
-    else:
-        start_time, at = request.now, (sit.at_target if sit.at_target is not None else -1)
-    if at >= 0:
-        first_m, first_steps, first_x = problem.leg_m[at], problem.leg_steps[at], problem.leg_exposure[at]
-    else:
-        first_m, first_steps, first_x = problem.legs_from(sit.position)
-    candidates = sorted(k for k in request.candidates if k != at and k not in {v.target for v in prefix})
-    last_obs = request.last_obs
-    t_obs = problem.t_obs
-    gain = problem.utility.gain
-    f_min = fuel_model.f_min
-    fuel_on = fuel_model.enabled
-
-    by_rate = problem.rank is Rank.RATE
-
-    def itinerary(node: _Node) -> Itinerary:
-        return Itinerary(vehicle=vid, visits=prefix + node.visits, committed=bool(prefix),
-                         utility=node.utility, exposure=node.exposure, flight_m=node.metres,
-                         span=node.time - start_time)
-
-    root = _Node(0.0, 0.0, 0.0, 0.0, start_time, at, fuel, 0, ())
-    best_merit = 0.0
-    yield itinerary(root)
-    counter = 0
-    heap: list[tuple[float, int, _Node]] = [(0.0, 0, root)]
-    expansions = 0
-    while heap and expansions < request.max_expansions:
-        if stop is not None and stop():
-            return
-        _, _, node = heapq.heappop(heap)
-        expansions += 1
-        if node.at >= 0:
-            row_m, row_steps, row_x = problem.leg_m[node.at], problem.leg_steps[node.at], problem.leg_exposure[node.at]
-        else:
-            row_m, row_steps, row_x = first_m, first_steps, first_x
-        for k in candidates:
-            bit = 1 << k
-            if node.mask & bit:
-                continue
-            arrive = node.time + row_steps[k]
-            done = arrive + t_obs
-            if done > window_end:
-                continue
-            metres = row_m[k]
-            fuel_left = node.fuel - burn * metres
-            if fuel_on and fuel_left - burn * home_m[k] < f_min:
-                continue
-            g = gain(k, last_obs[k], done, window_end)
-            x = row_x[k]
-            utility = node.utility + g
-            exposure = node.exposure + x
-            score = utility - exposure
-            child = _Node(score, utility, exposure, node.metres + metres, done, k, fuel_left,
-                          node.mask | bit, node.visits + (Visit(target=k, arrive=arrive, done=done),))
-            rate = score / (done - start_time + 1)
-            merit = rate if by_rate else score
-            if merit > best_merit:
-                best_merit = merit
-                yield itinerary(child)
-            counter += 1
-            heapq.heappush(heap, (-rate, counter, child))
+    search = _Search(problem, request)
+    for node in search.improving(stop):
+        yield search.itinerary(node)
 
 
 def best_plan(problem: Problem, request: PlanRequest) -> Itinerary:
-    """Run the anytime planner to its expansion bound and return the best itinerary."""
-    result: Itinerary | None = None
-    for result in plan(problem, request):
+    """Run the anytime planner to its expansion bound and return the best itinerary.
+
+    The same search as ``plan``, but only the last improvement is made an ``Itinerary``.
+    """
+    search = _Search(problem, request)
+    best: _Node | None = None
+    for best in search.improving(None):
         pass
-    assert result is not None  # plan() always yields the empty itinerary first
-    return result
+    assert best is not None  # the search always yields the root (the empty itinerary) first
+    return search.itinerary(best)
 
 
 def library(problem: Problem, request: PlanRequest, size: int = 8) -> list[Itinerary]:
