@@ -42,13 +42,19 @@ def plan_fleet(
 
     order = sorted(situations, key=available)
     everything = range(problem.n)
+    # The planner is pure and a vehicle's request differs between passes only by its candidates:
+    # when they come back the same (the sweep has settled for it), so does the plan.
+    memo: dict[tuple[int, frozenset[int]], Itinerary] = {}
     for _ in range(passes):
         for vid in order:
             others = [plans[u] for u in order if u != vid]
             _, conflict_free, _ = check_strategic_collisions(plans[vid], others, everything)
-            request = PlanRequest(now=now, situation=situations[vid], candidates=conflict_free,
-                                  last_obs=last_obs, max_expansions=max_expansions)
-            plans[vid] = best_plan(problem, request)
+            planned = memo.get((vid, conflict_free))
+            if planned is None:
+                request = PlanRequest(now=now, situation=situations[vid], candidates=conflict_free,
+                                      last_obs=last_obs, max_expansions=max_expansions)
+                planned = memo[(vid, conflict_free)] = best_plan(problem, request)
+            plans[vid] = planned
     final: dict[int, Itinerary] = {}
     for vid in order:
         mine = resolve(plans[vid], {u: plans[u] for u in order if u != vid})
