@@ -112,9 +112,6 @@ class _Search:
             bad = [k for k in candidates if not 0 <= k < problem.n]
             raise PlanningError(f"candidate targets {bad} are not targets of the problem (0..{problem.n - 1})")
         self.candidates = candidates
-        self.blocked = (1 << problem.n) - 1  # bit k: target k is not a candidate
-        for k in candidates:
-            self.blocked &= ~(1 << k)
 
     def itinerary(self, node: _Node) -> Itinerary:
         return Itinerary(vehicle=self.vid, visits=self.prefix + node.visits(), committed=bool(self.prefix),
@@ -130,7 +127,7 @@ class _Search:
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
-        home_m, start_time, blocked = self.home_m, self.start_time, self.blocked
+        home_m, start_time, allowed = self.home_m, self.start_time, frozenset(self.candidates)
         first_m, first_steps, first_x = self.first
         first_order, first_order_steps = self.first_order
         leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
@@ -139,7 +136,9 @@ class _Search:
         last_obs = request.last_obs
         t_obs = problem.t_obs
         gain, window_sums = problem.utility.gain, problem.utility.window_sums
-        sums = {k: window_sums(k, last_obs[k], window_end) for k in self.candidates}
+        sums: list[tuple[list[float], float] | None] = [None] * problem.n
+        for k in self.candidates:
+            sums[k] = window_sums(k, last_obs[k], window_end)
         by_rate = problem.rank is Rank.RATE
 
         node = _Node(0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
@@ -163,9 +162,9 @@ class _Search:
             # <= window_end): a prefix of its row ordered by leg time, found by bisection, instead of
             # testing every candidate; visited in index order, the order the children are numbered in.
             reachable = order[:bisect_right(order_steps, window_end - t_obs - time)]
-            skip = node.mask | blocked
-            for k in sorted(reachable):
-                if skip >> k & 1:
+            mask = node.mask
+            for k in sorted(allowed.intersection(reachable)):
+                if mask >> k & 1:
                     continue
                 done = time + row_steps[k] + t_obs
                 fuel_left = fuel - burn * row_m[k]
