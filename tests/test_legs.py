@@ -93,6 +93,24 @@ def test_legs_from_a_point_equal_the_single_queries() -> None:
         assert steps == [p.steps_for(d) for d in metres]
 
 
+def test_legs_from_remembers_a_point_within_its_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    from agentd.model import problem as problem_module
+
+    m = random_mission(7, 20)
+    p = Problem(m, Geometry.from_mission(m))
+    asked: list[int] = []
+    legs = p.geometry.legs
+    monkeypatch.setattr(p.geometry, "legs", lambda pairs: asked.append(len(pairs)) or legs(pairs))
+    points = [q for q in [(33.0, 41.0), (590.0, 12.5), (300.0, 590.0), (120.0, 120.0)] if p.geometry.is_free(q)]
+    first = [p.legs_from(q) for q in points]
+    assert [p.legs_from(q) for q in points] == first and len(asked) == len(points)  # the second round: no query
+    assert p.legs_from([*points[0]]) == first[0] and len(asked) == len(points)  # a list names the same point
+    monkeypatch.setattr(problem_module, "_LEGS_FROM_LIMIT", 2)
+    for q in points:
+        p.legs_from((q[0] + 1e-3, q[1]))
+    assert len(p._legs_from) <= 2  # bounded: a moving vehicle never repeats a point
+
+
 def test_memo_clears_at_its_limit_exactly_as_one_query_at_a_time(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(geometry_module, "_CACHE_LIMIT", 30)
     m = random_mission(3, 12)

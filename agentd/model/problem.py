@@ -17,6 +17,8 @@ from typing import Protocol, Sequence
 from agentd.model.eci import UtilityModel, event_models
 from agentd.model.mission import Mission, Point
 
+_LEGS_FROM_LIMIT = 256  # points remembered by Problem.legs_from before the memo is dropped
+
 
 def reach_order(steps: Sequence[int]) -> tuple[list[int], list[int]]:
     """The targets ordered by ``steps`` (ties by index) and their steps in that order.
@@ -113,6 +115,7 @@ class Problem:
         rows = [reach_order(row) for row in self.leg_steps]
         self.reach_order: list[list[int]] = [order for order, _ in rows]
         self.reach_steps: list[list[int]] = [steps for _, steps in rows]
+        self._legs_from: dict[tuple[float, float], tuple[list[float], list[int], list[float]]] = {}
         self.home_m: dict[int, list[float]] = {}
         at = len(index)
         for vid, _ in homes:
@@ -124,9 +127,21 @@ class Problem:
         return int(math.ceil(metres / self.v_step - 1e-9))
 
     def legs_from(self, point: Point) -> tuple[list[float], list[int], list[float]]:
-        """Lengths, step counts and threat exposure from an arbitrary point to every target."""
-        legs = self.geometry.legs([(point, p) for p in self.positions])
-        metres = [d for _, d in legs]
-        steps = [self.steps_for(d) for d in metres]
-        exposure = self.geometry.exposures([path for path, _ in legs]) if self.mission.threats else [0.0] * self.n
-        return metres, steps, exposure
+        """Lengths, step counts and threat exposure from an arbitrary point to every target (read-only lists).
+
+        Remembered for the last few hundred points: a vehicle that waits somewhere
+        is planned from there round after round, epoch after epoch (the 16 x 200
+        batch run asks 16 points 119 times in 300 steps), and each answer costs
+        a row of paths and, with threats, their exposure.
+        """
+        key = (point[0], point[1])
+        hit = self._legs_from.get(key)
+        if hit is None:
+            legs = self.geometry.legs([(point, p) for p in self.positions])
+            metres = [d for _, d in legs]
+            steps = [self.steps_for(d) for d in metres]
+            exposure = self.geometry.exposures([path for path, _ in legs]) if self.mission.threats else [0.0] * self.n
+            if len(self._legs_from) >= _LEGS_FROM_LIMIT:
+                self._legs_from.clear()
+            hit = self._legs_from[key] = (metres, steps, exposure)
+        return hit
