@@ -49,7 +49,7 @@ def check_strategic_collisions(
             elif _claim_key(other, i) < mine_key:
                 lost.add(k)
                 excluded.add(k)
-    conflict_free = frozenset(k for k in all_targets if k not in excluded)
+    conflict_free = frozenset(all_targets).difference(excluded)  # a set operation: called every round, per vehicle
     return bool(lost), conflict_free, frozenset(lost)
 
 
