@@ -3,8 +3,10 @@
 Two timings, both through ``sitl.batch.experiment.run_experiment`` (the code behind
 ``sitl experiment paper-5.3``): the experiment the issue asks for (both
 planners, decentralized + centralized), then all four strategies (with the
-TSP-cycle and greedy baselines). Target: both planners under 120 s on 2 cores.
-Writes bench/results/experiment.json.
+TSP-cycle and greedy baselines). Target (issue 11): both planners in at most
+20 s on 2 workers (the first target was 120 s). Wall seconds and CPU seconds
+(this process and its pool's workers) are both reported: on a shared machine
+the CPU is what the code costs. Writes bench/results/experiment.json.
 
     .venv/bin/python bench/bench_experiment.py [--runs 150] [--horizon 1000] [--workers 2]
 """
@@ -23,22 +25,26 @@ from sitl.batch.progress import Progress
 from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
-TARGET_S = 120.0
+TARGET_S = 20.0
 
 
 def timed(label: str, config: ExperimentConfig, workers: int) -> dict:
     """Run ``config`` once; wall time, CPU time per strategy and the headline numbers."""
     progress = Progress(config.runs, label=label)
-    cpu0 = time.process_time()
+    cpu0, before = time.process_time(), os.times()
     result, _ = run_experiment(config, workers=workers, progress=progress)
+    after = os.times()
     progress.close()
     t = result["timing"]
+    # the pool's workers are joined when it closes, so their CPU is counted among the children's
+    workers_cpu = (after.children_user + after.children_system) - (before.children_user + before.children_system)
     return {
         "strategies": list(config.strategies),
         "wall_s": t["wall_s"],
         "sim_seconds_total": t["sim_seconds_total"],
         "sim_seconds_per_run": {n: s["sim_seconds_per_run"]["mean"] for n, s in result["strategies"].items()},
         "parent_cpu_s": time.process_time() - cpu0,
+        "workers_cpu_s": workers_cpu,
         "eci_mean": {n: s["eci_mean"]["mean"] for n, s in result["strategies"].items()},
         "efficiency": result["efficiency"],
     }
@@ -64,10 +70,11 @@ def main(argv: list[str] | None = None) -> int:
     for label, r in report.items():
         per_run = ", ".join(f"{n} {s:.3f}" for n, s in r["sim_seconds_per_run"].items())
         print(f"{label}: {args.runs} runs x {args.horizon} steps, {args.workers} workers: "
-              f"wall {r['wall_s']:.1f} s  (simulation s/run: {per_run})")
+              f"wall {r['wall_s']:.1f} s, CPU {r['parent_cpu_s'] + r['workers_cpu_s']:.1f} s  "
+              f"(simulation s/run: {per_run})")
     planners = report["planners"]["wall_s"]
-    verdict = "PASS" if planners < TARGET_S else "FAIL"
-    print(f"both planners: {planners:.1f} s (target < {TARGET_S:.0f} s: {verdict}); "
+    verdict = "PASS" if planners <= TARGET_S else "FAIL"
+    print(f"both planners: {planners:.1f} s (target <= {TARGET_S:.0f} s: {verdict}); "
           f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -75,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         "bench": "experiment",
         "config": {"scenario": "paper-5.3", "runs": args.runs, "horizon": args.horizon, "workers": args.workers},
         "timings": report,
-        "target": {"planners_wall_s": TARGET_S, "pass": planners < TARGET_S},
+        "target": {"planners_wall_s": TARGET_S, "pass": planners <= TARGET_S},
         "machine": machine(load_before),
     }, indent=1) + "\n")
     print(f"wrote {out}")
