@@ -8,6 +8,9 @@ lazy import cannot hide a wrong-way dependency.
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -166,3 +169,35 @@ def test_the_checker_finds_a_cycle_and_a_relative_import(tmp_path):
     parts = collapse(graph, lambda m: ".".join(m.split(".")[:2]) if m.count(".") >= 1 else None)
     assert find_cycle(parts) in (["p.a", "p.b", "p.a"], ["p.b", "p.a", "p.b"])
     assert find_cycle({"p.a": {"p.b"}, "p.b": set()}) is None
+
+
+#: Loaded on a path a flying daemon rarely or never takes: each is resident memory it carries for nothing.
+NOT_AT_START = (
+    "agentd.timing.spin", "agentd.timing.promela", "agentd.timing.search", "agentd.timing.uppaal",  # agentd verify
+    "xml.etree.ElementTree", "tempfile", "shutil",  # what they pull in
+    "pyvrp",  # the patrol planner imports it when it first plans a patrol
+    "matplotlib", "scipy", "aiohttp", "sitl", "gcs",
+)
+
+
+def test_a_starting_daemon_loads_only_what_it_flies_with():
+    # a fresh interpreter, as `agentd` starts: its entry point, the CLI and the agent
+    code = "import sys, agentd.cli, agentd.daemon.cli, agentd.daemon.agent; print(' '.join(sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout.split()
+    loaded = sorted(m for m in out if any(is_within(m, bad) for bad in NOT_AT_START))
+    assert not loaded, f"imported at daemon start (make them lazy, with a comment saying why): {loaded}"
+
+
+def test_the_verifier_names_still_load_from_agentd_timing():
+    code = ("import sys, agentd.timing as t; assert 'agentd.timing.spin' not in sys.modules; "
+            "from agentd.timing import check, search_planning, write_uppaal, Verdict; "
+            "from agentd.timing import spin; assert t.check is spin.check and 'check' in dir(t); "
+            "import agentd.timing.search as s; assert search_planning is s.search_planning; "
+            "print(sorted(set(t.__all__) - set(dir(t))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout.strip()
+    assert out == "[]"
+    missing = subprocess.run([sys.executable, "-c", "import agentd.timing as t; t.no_such_name"], capture_output=True,
+                             text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert missing.returncode != 0 and "has no attribute 'no_such_name'" in missing.stderr
