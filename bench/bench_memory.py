@@ -7,7 +7,11 @@ it logs ``agent.started`` (so the Problem is built and planning runs); the
 table shows the last RSS, the peak, and PSS/USS from smaps_rollup (USS = the
 private pages, what the process costs beyond the shared libraries). Baselines, same run, same sampling:
 ``python -c pass`` and ``python -c 'import zenoh, numpy, shapely'`` (what the
-daemon cannot do without), plus the import of the daemon's modules alone.
+daemon cannot do without), every third-party library the daemon flies with
+(those three, plus asyncio, the MAVLink dialect, Ed25519 signatures, YAML,
+msgpack and PyVRP, which the patrol planner loads when it first plans: the
+floor before any of the daemon's own code runs), plus the import of the
+daemon's modules alone.
 
 Target (issue 11): <= 60 MB with the example mission. Writes bench/results/memory.json.
 
@@ -36,6 +40,8 @@ TARGET_MB = 60.0
 BASELINES = {
     "python -c pass": "pass",
     "import zenoh, numpy, shapely": "import zenoh, numpy, shapely",
+    "import the daemon's libraries": "import zenoh, numpy, shapely, asyncio, yaml, msgpack, pymavlink.dialects.v20.common, "
+                                     "cryptography.hazmat.primitives.asymmetric.ed25519, pyvrp",
     "import the daemon's modules": "import agentd.daemon.agent, agentd.daemon.cli",
 }
 
