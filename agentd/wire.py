@@ -470,7 +470,19 @@ def from_body(type_: str, body: Any) -> Message:
         raise MessageRejected("bad_field", f"{type_}: {e}") from None
 
 
+_LEAVES = frozenset({int, float, str, bytes, bool, type(None)})
+
+
 def _sort_maps(v: Any) -> Any:
+    # Every signed vehicle message goes through here (a state: ~60 values); ``isinstance(v, Mapping)`` is an
+    # ABC check costing a microsecond or more each, so the wire's own types are recognised by ``type`` first.
+    t = type(v)
+    if t in _LEAVES:
+        return v
+    if t is dict:
+        return {k: _sort_maps(v[k]) for k in sorted(v)}
+    if t is list or t is tuple:
+        return [x if type(x) in _LEAVES else _sort_maps(x) for x in v]
     if isinstance(v, Mapping):
         return {k: _sort_maps(v[k]) for k in sorted(v)}
     if isinstance(v, (list, tuple)):

@@ -306,3 +306,14 @@ def test_a_negative_eta_is_refused_at_decode_with_a_reason():
     assert reason_of(raw("proposal", body, sender=2)) == "bad_field"
     body["itinerary"] = [["t4", 12.5]]
     assert decode(raw("proposal", body, sender=2)).itinerary[0].eta == 12.5
+
+
+def test_canonical_bytes_sort_every_map_and_keep_every_list() -> None:
+    """What signatures cover must not change with how the sender ordered its maps (or used tuples for lists)."""
+    from collections import OrderedDict
+
+    body = {"b": [1, (2.5, "x"), {"z": None, "a": True}], "a": OrderedDict([("y", b"\x00"), ("c", [])])}
+    expected = msgpack.packb(["t", {"a": {"c": [], "y": b"\x00"}, "b": [1, [2.5, "x"], {"a": True, "z": None}]}],
+                             use_bin_type=True)
+    assert canonical("t", body) == expected
+    assert canonical("t", dict(reversed(list(body.items())))) == expected
