@@ -378,7 +378,7 @@ def test_joining_a_slot_does_not_begin_with_the_target_just_observed() -> None:
 
 def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_late() -> None:
     """After a plan a vehicle may fly a minute to its slot; re-planning meanwhile sent the fleet on new first legs."""
-    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+    from agentd.negotiation.patrol import HELD_LATE_STEPS, STALE_FACTOR, STALE_SLACK_STEPS
 
     pb = paper_problem(4)
     negs, _ = _shared_route_pair(pb)
@@ -397,7 +397,9 @@ def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_lat
 
     epoch(2 * stale)
     assert neg.stale_plans == 0  # held, and not late
-    epoch(held.done + stale + 1)
+    epoch(held.done + max(stale, HELD_LATE_STEPS) - 1)
+    assert neg.stale_plans == 0  # held, late (a climb to a high layer first), but not that late
+    epoch(held.done + max(stale, HELD_LATE_STEPS) + 1)
     assert neg.stale_plans == 1  # held, but that visit is stale itself: the plan is not serving it
 
 

@@ -285,7 +285,10 @@ class NegotiationDriver:
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
                                        alive=alive, peers=peers)
         if getattr(self.negotiator, "stale_plans", 0) > stale:
-            log.info("patrol.plan_stale epoch=%d (a target waited far past its planned gap: planning again)", epoch)
+            k, idle, gap, held = self.negotiator.stale_reason  # type: ignore[attr-defined]
+            log.info("patrol.plan_stale epoch=%d target=%s idle_steps=%d planned_gap_steps=%.1f held_until=%s "
+                     "(a target waited far past its planned gap: planning again)", epoch,
+                     self.negotiator.problem.ids[k], idle, gap, held)  # type: ignore[attr-defined]
         exchanges = self.negotiator.exchanges
         while True:
             if isinstance(action, Send):

@@ -55,6 +55,10 @@ from agentd.planning.patrol import PatrolPlan, Start, next_visit, plan_patrol
 
 STALE_FACTOR = 2.5  # a target unobserved this many times its planned gap means the plans disagree
 STALE_SLACK_STEPS = 30  # ... and at least this many steps past it (short gaps of a dense fleet are noisy)
+# A held visit may complete this many steps after its planned completion before its target counts as stale:
+# a first leg starts with a take-off and a climb to the vehicle's altitude layer, which the leg table does
+# not model (vehicle 16 of 16 climbs to 135 m at 3 m/s: 45 s).
+HELD_LATE_STEPS = 120
 REJOIN_WAIT_EPOCHS = 3  # a peer back in sight: take nothing new until its proposal arrived, at most this long
 DISAGREE_EPOCHS = 3  # a peer announcing another plan this many epochs in a row: plan again together
 DISAGREE_REPLAN_EPOCHS = 10  # ... at most once per this many epochs
@@ -145,6 +149,7 @@ class PatrolNegotiator:
         self.disagreements = 0  # epochs in which a peer heard announced another plan
         self.disagreement_replans = 0  # plans dropped because peers kept announcing other plans
         self.stale_plans = 0  # plans dropped because a target waited far past its planned gap
+        self.stale_reason: tuple[int, int, float, int | None] | None = None  # target, idle, gap (steps), held until
         self.rejoin_waits = 0  # epochs a due visit waited for a peer back in sight to be heard
         self.released = 0  # commitments let go because a peer heard holds the same target and completes first
 
@@ -333,9 +338,10 @@ class PatrolNegotiator:
         targets plan gaps of about 6 s, which real flight (epochs, uploads)
         overruns by that much at random; 2.5 x alone re-planned every 16 s.
         A target some vehicle holds a commitment to is not stale until that visit
-        is itself that late: after a plan, a vehicle may fly a minute to its slot,
-        and 16 vehicles re-planned every 36 s while their first legs were flown,
-        which sent them on new first legs.
+        is itself that late, or ``HELD_LATE_STEPS`` late: after a plan, a vehicle
+        may take off, climb to its layer and fly a minute to its slot, and 16
+        vehicles re-planned every 36 s while their first legs were flown, which
+        sent them on new first legs.
         """
         if self.plan is None or not self._gaps:
             return
@@ -348,10 +354,11 @@ class PatrolNegotiator:
         held = self._held_visits()
         for k, gap in self._gaps.items():
             if k < len(last_obs) and now - last_obs[k] > stale(gap):
-                if k in held and now <= held[k] + stale(gap):
-                    continue  # a vehicle holds it, on a long leg to it: the plan serves it, however late
+                if k in held and now <= held[k] + max(stale(gap), HELD_LATE_STEPS):
+                    continue  # a vehicle holds it, on a long leg to it: the plan serves it, if late
                 self.plan_key = None  # the next aligned epoch rebuilds it
                 self.stale_plans += 1
+                self.stale_reason = (k, now - last_obs[k], gap, held.get(k))
                 return
 
     def _held_visits(self) -> dict[int, int]:
