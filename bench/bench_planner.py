@@ -41,7 +41,7 @@ from sitl.batch.scenarios import paper_mission
 from machine import machine  # bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = Path(__file__).resolve().parent / "results"
-TARGET_P99_MS = 5.0
+TARGET_P99_MS = 1.0  # issue 11: one planning call on 20 candidates, p99 <= 1 ms (the first target was 5 ms)
 DEFAULT_BUDGET = PlanRequest.__dataclass_fields__["max_expansions"].default
 
 
