@@ -14,7 +14,7 @@ The garbage collector stays on, but the recorded fixtures are frozen out of
 it (``gc.freeze``): otherwise every full collection rescans thousands of
 recorded requests a daemon never holds, and the max column measures that.
 
-Target: p99 of one call under 5 ms. Writes bench/results/planner.json.
+Target (issue 11): p99 of one call on 20 candidates under 1 ms. Writes bench/results/planner.json.
 
     .venv/bin/python bench/bench_planner.py [--calls 2000] [--seeds 4]
 """
