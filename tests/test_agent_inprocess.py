@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import asyncio
+import contextlib
 import inspect
 import time
 from pathlib import Path
@@ -89,6 +90,22 @@ def _agent(tmp_path: Path, hub: MemoryHub, verifier: Verifier, autopilot: FakeAu
     return agent, store
 
 
+@contextlib.asynccontextmanager
+async def _flying(tmp_path: Path, hub: MemoryHub, verifier: Verifier):  # type: ignore[no-untyped-def]
+    """One agent running on ``hub`` with a reporting fake autopilot; stopped, and its store closed, on the way out."""
+    autopilot = FakeAutopilot()
+    agent, store = _agent(tmp_path, hub, verifier, autopilot)
+    reporting = asyncio.create_task(autopilot.report())
+    running = asyncio.create_task(agent.run())  # starts at the first await inside the block
+    try:
+        yield agent, store, autopilot
+    finally:
+        agent.stop()
+        await asyncio.wait_for(running, 5.0)
+        reporting.cancel()
+        store.close()
+
+
 def test_one_agent_proposes_commits_uploads_answers_and_drops_garbage(tmp_path: Path) -> None:
     priv, _ = generate_keypair(tmp_path / "keys")
     gcs_key = load_signing_key(priv)
@@ -106,13 +123,9 @@ def test_one_agent_proposes_commits_uploads_answers_and_drops_garbage(tmp_path: 
                 proposals.append(msg)
 
         gcs.subscribe(keys.proposal(), heard)
-        autopilot = FakeAutopilot()
-        agent, store = _agent(tmp_path, hub, verifier, autopilot)
-        for name in view.HandlerHost.__annotations__:  # the state the handlers were declared to need is there
-            assert hasattr(agent, name), name
-        reporting = asyncio.create_task(autopilot.report())
-        running = asyncio.create_task(agent.run())
-        try:
+        async with _flying(tmp_path, hub, verifier) as (agent, store, autopilot):
+            for name in view.HandlerHost.__annotations__:  # the state the handlers were declared to need is there
+                assert hasattr(agent, name), name
             # it negotiates on the hub, commits to a visit and flies it
             await until(lambda: any(p.vehicle == 1 for p in proposals), 5.0, what="a proposal from vehicle 1")
             await until(lambda: autopilot.uploads, 6.0, what="a mission uploaded to the autopilot")
@@ -154,11 +167,6 @@ def test_one_agent_proposes_commits_uploads_answers_and_drops_garbage(tmp_path: 
             epochs = agent.driver.counters["epochs"]
             await until(lambda: agent.driver.counters["epochs"] > epochs, 3.0, what="another epoch negotiated")
             assert agent.counters["loop_restarts"] == 0 and agent.counters["belief_revision_errors"] == 0
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
         assert autopilot.commands[-1] == "hold"  # left the vehicle holding, as configured
 
     asyncio.run(asyncio.wait_for(go(), 30.0))
@@ -240,11 +248,7 @@ def test_the_loop_never_waits_for_the_disk(tmp_path: Path, monkeypatch: pytest.M
     async def go() -> None:
         hub = MemoryHub()
         peer = hub.transport(2)
-        autopilot = FakeAutopilot()
-        agent, store = _agent(tmp_path, hub, verifier, autopilot)
-        reporting = asyncio.create_task(autopilot.report())
-        running = asyncio.create_task(agent.run())
-        try:
+        async with _flying(tmp_path, hub, verifier) as (agent, store, _):
             await until(lambda: agent.driver.counters["epochs"] >= 1, 5.0, what="a first epoch")
             monkeypatch.setattr(os, "fsync", fsync)  # from here on: steady flight
             obs = wire.Observation(vehicle=2, target=agent.beliefs.mission.targets[0].id, t=agent.clock.now() - 1.0,
@@ -253,11 +257,6 @@ def test_the_loop_never_waits_for_the_disk(tmp_path: Path, monkeypatch: pytest.M
             await until(lambda: any(o.vehicle == 2 for o in StateStore.load_observations(store)), 3.0,
                         what="the peer's observation on disk")
             await until(lambda: (store.dir / "counters.json").exists(), 4.0, what="the counters saved")
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
 
     asyncio.run(asyncio.wait_for(go(), 30.0))
     assert synced, "nothing was written to disk"
@@ -277,11 +276,7 @@ def test_garbage_is_collected_between_epochs_and_the_collector_given_back(tmp_pa
 
     async def go() -> None:
         hub = MemoryHub()
-        autopilot = FakeAutopilot()
-        agent, store = _agent(tmp_path, hub, verifier, autopilot)
-        reporting = asyncio.create_task(autopilot.report())
-        running = asyncio.create_task(agent.run())
-        try:
+        async with _flying(tmp_path, hub, verifier) as (agent, store, _):
             await until(lambda: agent.driver.counters["epochs"] >= 1, 5.0, what="a first epoch")
             assert not gc.isenabled()  # no collection lands inside an intention
             cycle = Node()
@@ -290,11 +285,6 @@ def test_garbage_is_collected_between_epochs_and_the_collector_given_back(tmp_pa
             del cycle
             await until(lambda: gone() is None, 3.0, what="the cycle collected at an epoch's middle")
             assert agent.status()["gc"]["passes"] >= 1
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
 
     asyncio.run(asyncio.wait_for(go(), 30.0))
     assert gc.isenabled()  # given back to the process
