@@ -376,16 +376,22 @@ def test_joining_a_slot_does_not_begin_with_the_target_just_observed() -> None:
     assert send.proposal.itinerary.visits and send.proposal.itinerary.visits[0].target != k
 
 
-def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_late() -> None:
-    """After a plan a vehicle may fly a minute to its slot; re-planning meanwhile sent the fleet on new first legs."""
-    from agentd.negotiation.patrol import HELD_LATE_STEPS, STALE_FACTOR, STALE_SLACK_STEPS
+def _stale_target(pb: Problem) -> tuple[PatrolNegotiator, int, int]:
+    """Vehicle 1's negotiator, the first target of its route, and the steps after which that target is stale."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
 
-    pb = paper_problem(4)
-    negs, _ = _shared_route_pair(pb)
-    neg = negs[1]
+    neg = _shared_route_pair(pb)[0][1]
     k = neg.plan.groups[0].route[0]
     gap = neg._gaps[k]
-    stale = int(max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS))
+    return neg, k, int(max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS))
+
+
+def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_late() -> None:
+    """After a plan a vehicle may fly a minute to its slot; re-planning meanwhile sent the fleet on new first legs."""
+    from agentd.negotiation.patrol import HELD_LATE_STEPS
+
+    pb = paper_problem(4)
+    neg, k, stale = _stale_target(pb)
     held = Visit(target=k, arrive=4 * stale, done=4 * stale + pb.t_obs)  # committed, on a long leg
 
     def epoch(now: int, committed: Visit | None = held) -> None:
@@ -404,14 +410,8 @@ def test_a_target_held_on_a_long_leg_is_not_stale_until_that_visit_is_itself_lat
 
 
 def test_a_target_a_peer_holds_is_not_stale_while_that_visit_is_on_time() -> None:
-    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
-
     pb = paper_problem(4)
-    negs, _ = _shared_route_pair(pb)
-    neg = negs[1]
-    k = neg.plan.groups[0].route[0]
-    gap = neg._gaps[k]
-    stale = int(max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS))
+    neg, k, stale = _stale_target(pb)
     now = 2 * stale
     seen = [now - 1] * pb.n
     seen[k] = 0
