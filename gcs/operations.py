@@ -54,14 +54,19 @@ def _signed_with(message: Any, key: SigningKey, source: str) -> tuple[bytes, str
 # --- offline commands ---
 
 
-def keygen(directory: Path, *, name: str = "gcs", force: bool = False, out: TextIO | None = None) -> int:
-    """Write an Ed25519 key pair; print the key id and where the files are."""
+def _write_keypair(directory: Path, stem: str, force: bool) -> tuple[Path, Path]:
+    """``stem``.key and ``stem``.pub in ``directory`` (private, public); GcsFailure names what stopped it."""
     try:
-        private, public = generate_keypair(directory, name, overwrite=force)
+        return generate_keypair(directory, stem, overwrite=force)
     except FileExistsError:
-        raise GcsFailure(f"{directory / (name + '.key')} already exists (use --force to replace it)") from None
+        raise GcsFailure(f"{directory / (stem + '.key')} already exists (use --force to replace it)") from None
     except OSError as e:
         raise GcsFailure(f"cannot write a key pair into {directory}: {e.strerror or e}") from None
+
+
+def keygen(directory: Path, *, name: str = "gcs", force: bool = False, out: TextIO | None = None) -> int:
+    """Write an Ed25519 key pair; print the key id and where the files are."""
+    private, public = _write_keypair(directory, name, force)
     print(f"key id {key_id(load_signing_key(private).public)}", file=out)
     print(f"private key {private} (mode 0600: keep it on the GCS)", file=out)
     print(f"public key  {public} (give it to every vehicle: agentd --trusted-keys {public})", file=out)
@@ -73,13 +78,7 @@ def vehicle_keygen(directory: Path, vehicle: int, *, name: str | None = None, fo
     """Write vehicle ``vehicle``'s key pair; print the line its entry in the mission's ``vehicles`` takes."""
     if not 1 <= vehicle <= 255:
         raise UsageError("--vehicle", f"expected a vehicle id 1..255 (its MAVLink system id), got {vehicle}")
-    stem = name or f"vehicle-{vehicle}"
-    try:
-        private, public = generate_keypair(directory, stem, overwrite=force)
-    except FileExistsError:
-        raise GcsFailure(f"{directory / (stem + '.key')} already exists (use --force to replace it)") from None
-    except OSError as e:
-        raise GcsFailure(f"cannot write a key pair into {directory}: {e.strerror or e}") from None
+    private, public = _write_keypair(directory, name or f"vehicle-{vehicle}", force)
     key = load_signing_key(private)
     print(f"key id {key.id}", file=out)
     print(f"private key {private} (mode 0600: install it on vehicle {vehicle} only: agentd --vehicle-key {private})",
