@@ -423,3 +423,53 @@ def test_a_target_a_peer_holds_is_not_stale_while_that_visit_is_on_time() -> Non
     assert neg.stale_plans == 0
     neg.begin(epoch=now, now=now, situation=situation, previous=None, last_obs=seen, alive=frozenset({1, 2}))
     assert neg.stale_plans == 0
+
+
+def test_the_busiest_target_goes_stale_on_its_own_gap_though_another_gap_is_long() -> None:
+    """A plan of short and long gaps: the short-gap target left unobserved is re-planned within its own bound."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+    from agentd.planning.patrol import Group, PatrolPlan, _phases
+
+    pb = paper_problem(4)
+    neg = PatrolNegotiator(pb, 1, builder=None)
+    route = (0, 1, 0, 2, 0, 3)  # target 0 three times per cycle, the others once
+    phase, cycle = _phases(pb, route)
+    neg.install(PatrolPlan(groups=(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(1,), origin=0),),
+                           predicted=0.0), ("mixed",))
+    gaps = neg._gaps
+    assert gaps[0] < gaps[1] / 2
+    stale_0 = max(STALE_FACTOR * gaps[0], gaps[0] + STALE_SLACK_STEPS)
+    sit = VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0)
+    for now in range(1, int(stale_0) + 3):
+        seen = [now - 1] * pb.n
+        seen[0] = 0  # target 0 never observed after the plan; the others on time
+        neg.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=seen, alive=frozenset({1}))
+        neg.on_proposals([], alive=frozenset({1}))
+        if neg.stale_plans:
+            break
+    assert neg.stale_plans == 1 and neg.stale_reason[0] == 0
+    assert stale_0 < now <= stale_0 + 2 < max(STALE_FACTOR * gaps[1], gaps[1] + STALE_SLACK_STEPS)
+
+
+def test_a_target_the_plan_reaches_after_a_long_transient_is_not_stale_before_its_first_visit() -> None:
+    """A fresh plan whose first visit of a long-unobserved target lies ahead: late is judged from that visit."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+
+    pb = paper_problem(4)
+    neg = PatrolNegotiator(pb, 1)
+    sit = VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0)
+    neg.begin(epoch=0, now=0, situation=sit, previous=None, last_obs=[0] * pb.n, alive=frozenset({1}))
+    neg.on_proposals([], alive=frozenset({1}))
+    first = neg.plan.first_visits()
+    assert set(first) == set(neg._gaps)
+    k = max(first, key=first.get)  # the target the plan reaches last
+    gap = neg._gaps[k]
+    late = max((STALE_FACTOR - 1) * gap, STALE_SLACK_STEPS)
+    now = int(first[k] + late)  # the others observed on time, k not at all: not late yet
+    seen = [now - 1] * pb.n
+    seen[k] = 0
+    neg.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=seen, alive=frozenset({1}))
+    assert neg.stale_plans == 0
+    neg.on_proposals([], alive=frozenset({1}))
+    neg.begin(epoch=now + 2, now=now + 2, situation=sit, previous=None, last_obs=seen, alive=frozenset({1}))
+    assert neg.stale_plans == 1 and neg.stale_reason[0] == k

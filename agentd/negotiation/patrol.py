@@ -136,6 +136,7 @@ class PatrolNegotiator:
         self._collisions = 0
         self._taking: dict[int, int] = {}  # epoch of each peer's latest proposal taking a new commitment
         self._gaps: dict[int, float] = {}  # the plan's longest planned gap per target
+        self._first: dict[int, int] = {}  # the step each target's first visit under the plan completes
         self._installed_at = 0
         self._members: frozenset[int] = frozenset()  # the peers in sight at the last epoch
         self._rejoined: dict[int, int] = {}  # epoch each peer in sight came (back) into sight
@@ -324,19 +325,30 @@ class PatrolNegotiator:
             self.plan_key, self.wanted = key, None
         self._pos = self._next = None
         self._gaps = plan.planned_gaps()
+        self._first = plan.first_visits()
         self._installed_at = self._now
 
     def _check_plan(self, now: int, last_obs: Sequence[int]) -> None:
-        """Plan again if a target has waited far past its planned gap: the vehicles' plans must disagree.
+        """Plan again if a target is far later than the plan said: the vehicles' plans must disagree.
 
         Plans derived from different knowledge (a partition healing, a late
         joiner) can leave a target to a vehicle that believes another has it.
         Every vehicle sees the same observations, so they all notice at about
-        the same epoch and rebuild from what they now know alike. At most once
-        per ``STALE_FACTOR`` x the longest planned gap. A gap is stale past
-        ``max(STALE_FACTOR x gap, gap + STALE_SLACK_STEPS)``: 16 vehicles on 8
-        targets plan gaps of about 6 s, which real flight (epochs, uploads)
-        overruns by that much at random; 2.5 x alone re-planned every 16 s.
+        the same epoch and rebuild from what they now know alike.
+
+        A target is due at the later of its last observation plus its planned
+        gap and its first visit under the plan (when the plan was built from
+        the vehicles' starts; else its installation plus the gap), and stale
+        once it is ``late(gap) = max((STALE_FACTOR - 1) x gap, STALE_SLACK_STEPS)``
+        past that: a target seen lately goes stale ``max(STALE_FACTOR x gap,
+        gap + STALE_SLACK_STEPS)`` after it was seen, one the plan reaches only
+        after a long transient that much after its first planned visit. Each
+        target answers for its own gap: the busiest target, planned every few
+        steps, is missed within a minute even while a quiet one's gap is long
+        (a check held back until the longest gap had passed since the plan
+        left the busiest target unobserved 160 s after a healed cut). 16
+        vehicles on 8 targets plan gaps of about 6 s, which real flight
+        (epochs, uploads) overruns by ``STALE_SLACK_STEPS`` at random.
         A target some vehicle holds a commitment to is not stale until that visit
         is itself that late, or ``HELD_LATE_STEPS`` late: after a plan, a vehicle
         may take off, climb to its layer and fly a minute to its slot, and 16
@@ -346,15 +358,16 @@ class PatrolNegotiator:
         if self.plan is None or not self._gaps:
             return
 
-        def stale(gap: float) -> float:
-            return max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS)
+        def late(gap: float) -> float:
+            return max((STALE_FACTOR - 1.0) * gap, STALE_SLACK_STEPS)
 
-        if now - self._installed_at < stale(max(self._gaps.values())):
-            return
         held = self._held_visits()
         for k, gap in self._gaps.items():
-            if k < len(last_obs) and now - last_obs[k] > stale(gap):
-                if k in held and now <= held[k] + max(stale(gap), HELD_LATE_STEPS):
+            if k >= len(last_obs):
+                continue
+            due = max(last_obs[k] + gap, self._first.get(k, self._installed_at + gap))
+            if now - due > late(gap):
+                if k in held and now <= held[k] + max(gap + late(gap), HELD_LATE_STEPS):
                     continue  # a vehicle holds it, on a long leg to it: the plan serves it, if late
                 self.plan_key = None  # the next aligned epoch rebuilds it
                 self.stale_plans += 1

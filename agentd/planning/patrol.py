@@ -73,6 +73,11 @@ class Group:
 class PatrolPlan:
     groups: tuple[Group, ...]
     predicted: float  # predicted steady-state mean ECI of the fleet (sum over targets, per step)
+    first: tuple[tuple[int, int], ...] = ()  # (target, step its first visit completes), from the plan's starts
+
+    def first_visits(self) -> dict[int, int]:
+        """When each target's first visit under this plan completes (empty: the plan was not built from starts)."""
+        return dict(self.first)
 
     def planned_gaps(self) -> dict[int, float]:
         """Each target's longest planned gap between two visits (steps), in steady state."""
@@ -243,9 +248,8 @@ def _join(problem: Problem, route: Sequence[int], phase: Sequence[int], cycle: i
     return best
 
 
-def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], since: Sequence[int],
-               rates: Sequence[tuple[float, bool]]) -> tuple[float, int]:
-    """ECI the group's targets accrue until their first visit (each since its last observation), and the latest first visit."""
+def _first_visits(problem: Problem, g: Group, starts: Mapping[int, Start]) -> dict[int, int]:
+    """The step at which each of the group's targets is first visited, its vehicles joining their slots from ``starts``."""
     first: dict[int, int] = {}
     for s, v in enumerate(g.vehicles):
         j0, t0 = _join(problem, g.route, g.phase, g.cycle, g.origin, g.offset(s), starts[v])
@@ -253,6 +257,13 @@ def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], since: S
             t = t0 + (g.phase[j] - g.phase[j0]) % g.cycle
             if t < first.get(k, t + 1):
                 first[k] = t
+    return first
+
+
+def _transient(problem: Problem, g: Group, starts: Mapping[int, Start], since: Sequence[int],
+               rates: Sequence[tuple[float, bool]]) -> tuple[float, int]:
+    """ECI the group's targets accrue until their first visit (each since its last observation), and the latest first visit."""
+    first = _first_visits(problem, g, starts)
     cost = sum(_area(*rates[k], t - since[k]) for k, t in first.items())
     return cost, max(first.values())
 
@@ -308,7 +319,11 @@ def plan_patrol(problem: Problem, starts: Mapping[int, Start], now: int,
                     best_group = (total, origin, g)
         assert best_group is not None
         groups.append(best_group[2])
-    return PatrolPlan(groups=tuple(groups), predicted=predicted)
+    first: dict[int, int] = {}
+    for g in groups:
+        for k, t in _first_visits(problem, g, starts).items():
+            first[k] = min(t, first.get(k, t))
+    return PatrolPlan(groups=tuple(groups), predicted=predicted, first=tuple(sorted(first.items())))
 
 
 def next_visit(problem: Problem, plan: PatrolPlan, start: Start, *, after: int | None = None,
