@@ -123,3 +123,17 @@ def test_presence_and_epochs() -> None:
     revise(b, PeerPresence(vehicle=3, alive=False), 2.0)
     assert b.alive_peers() == {2}
     assert [e.kind for e in revise(b, EpochTick(epoch=7), 14.0)] == [EventKind.EPOCH] and b.epoch == 7
+
+
+def test_a_peer_out_of_sight_a_moment_ago_is_still_a_member_within_the_grace() -> None:
+    """The plan's members keep a peer whose token dropped less than ``grace`` ago; presence itself does not."""
+    b = beliefs()
+    revise(b, PeerPresence(vehicle=2, alive=True), 1.0)
+    revise(b, PeerPresence(vehicle=2, alive=False), 10.0)
+    assert b.alive_peers(11.0) == set()
+    assert b.alive_peers(11.0, grace=5.0) == {2} and b.alive_peers(15.0, grace=5.0) == {2}
+    assert b.alive_peers(15.5, grace=5.0) == set()  # gone longer than the grace
+    revise(b, PeerPresence(vehicle=2, alive=False), 14.0)  # a repeated "down" does not restart the grace
+    assert b.alive_peers(15.5, grace=5.0) == set()
+    revise(b, PeerPresence(vehicle=3, alive=False), 12.0)  # never up: never a member
+    assert 3 not in b.alive_peers(12.5, grace=5.0)

@@ -425,6 +425,22 @@ def test_a_target_a_peer_holds_is_not_stale_while_that_visit_is_on_time() -> Non
     assert neg.stale_plans == 0
 
 
+def test_a_member_out_of_sight_for_a_moment_does_not_replan() -> None:
+    """A lossy link drops a peer's token for a second: kept among the members, the plan (and the slots) stay."""
+    pb = paper_problem(4)
+    neg = PatrolNegotiator(pb, 1)
+    sit = VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0)
+    neg.begin(epoch=0, now=0, situation=sit, previous=None, last_obs=[0] * pb.n, alive=frozenset({1, 2}))
+    neg.on_proposals([], alive=frozenset({1, 2}))
+    plan = neg.plan
+    neg.begin(epoch=1, now=1, situation=sit, previous=None, last_obs=[0] * pb.n, alive=frozenset({1}),
+              members=frozenset({1, 2}))
+    assert neg.plan is plan  # out of sight, still a member
+    neg.on_proposals([], alive=frozenset({1}))
+    neg.begin(epoch=2, now=2, situation=sit, previous=None, last_obs=[0] * pb.n, alive=frozenset({1}))
+    assert neg.plan is not plan and neg.plan.slot(2) is None  # no longer a member: the plan is for vehicle 1 alone
+
+
 def test_the_busiest_target_goes_stale_on_its_own_gap_though_another_gap_is_long() -> None:
     """A plan of short and long gaps: the short-gap target left unobserved is re-planned within its own bound."""
     from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS

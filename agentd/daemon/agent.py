@@ -447,7 +447,9 @@ class Agent(Inbound, Catchup):
         assert b.problem is not None and b.mission is not None
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
-            last_obs=list(b.last_obs), unobserved=b.idle_since, alive=self.patrolling_peers(), problem=b.problem, goal=b.goal, library=self.library,
+            last_obs=list(b.last_obs), unobserved=b.idle_since, alive=self.patrolling_peers(),
+            members=self.patrolling_peers(grace=self.config.member_grace_s * self.clock.speedup),
+            problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
             gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s),
             dequeued_at=reaction.started)
@@ -456,10 +458,13 @@ class Agent(Inbound, Catchup):
         """``time.monotonic()`` when ``epoch`` began on the shared clock (for the epoch trace only)."""
         return time.monotonic() - (self.clock.now() - epoch * epoch_s) / self.clock.speedup
 
-    def patrolling_peers(self) -> frozenset[int]:
-        """Live peers still on the job: not seen returning home or landing (those leave the patrol's members)."""
+    def patrolling_peers(self, *, grace: float = 0.0) -> frozenset[int]:
+        """Live peers still on the job: not seen returning home or landing (those leave the patrol's members).
+
+        ``grace`` (mission s): also those present until that long ago (the plan's members; see ``member_grace_s``).
+        """
         b = self.beliefs
-        return frozenset(v for v in b.alive_peers(self.clock.now())
+        return frozenset(v for v in b.alive_peers(self.clock.now(), grace=grace)
                          if b.peers[v].state is None or b.peers[v].state.mode.upper() not in LEAVING_MODES)
 
     def gone_peers(self) -> frozenset[int]:

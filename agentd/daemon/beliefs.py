@@ -49,6 +49,13 @@ class PeerBelief:
     proposal: Proposal | None = None
     state: VehicleState | None = None
     verified_at: float | None = None  # mission time its last message signed with its key arrived (identity on)
+    down_at: float | None = None  # mission time its token last went down
+
+    def token(self, alive: bool, t: float) -> None:
+        """Its liveliness token went up or down at mission time ``t``."""
+        if self.alive and not alive:
+            self.down_at = t
+        self.alive = alive
 
 
 @dataclass
@@ -85,17 +92,25 @@ class Beliefs:
     def ready(self) -> bool:
         return self.problem is not None and self.position is not None
 
-    def alive_peers(self, now: float | None = None) -> frozenset[int]:
-        """The peers present at mission time ``now``: token up and, with identity on, a verified message lately."""
+    def alive_peers(self, now: float | None = None, *, grace: float = 0.0) -> frozenset[int]:
+        """The peers present at mission time ``now``: token up and, with identity on, a verified message lately.
+
+        ``grace`` (mission s): also the peers that were present until less than that long ago (the plan's members,
+        which a link dropping for a moment must not change).
+        """
         # only vehicles of the current mission are peers: a token seen before it (or for an id it dropped) is not
         members = None if self.mission is None else {v.id for v in self.mission.vehicles}
-        return frozenset(v for v, p in self.peers.items() if p.alive and v != self.vehicle
-                         and (members is None or v in members) and self._heard_lately(p, now))
+        return frozenset(v for v, p in self.peers.items() if v != self.vehicle and (members is None or v in members)
+                         and self._up_lately(p, now, grace) and self._heard_lately(p, now, grace))
 
-    def _heard_lately(self, p: PeerBelief, now: float | None) -> bool:
+    @staticmethod
+    def _up_lately(p: PeerBelief, now: float | None, grace: float) -> bool:
+        return p.alive or (grace > 0 and now is not None and p.down_at is not None and now - p.down_at <= grace)
+
+    def _heard_lately(self, p: PeerBelief, now: float | None, grace: float = 0.0) -> bool:
         if self.presence_s is None:
             return True
-        return p.verified_at is not None and now is not None and now - p.verified_at <= self.presence_s
+        return p.verified_at is not None and now is not None and now - p.verified_at <= self.presence_s + grace
 
     def fuel_threshold(self) -> float:
         """The safety threshold: f_min plus the fuel to visit the cheapest target and still get home.
@@ -244,7 +259,7 @@ def _peer_state(b: Beliefs, p: PeerState, t: float) -> list[Event]:
 
 
 def _presence(b: Beliefs, p: PeerPresence, t: float) -> list[Event]:
-    b.peers.setdefault(p.vehicle, PeerBelief()).alive = p.alive
+    b.peers.setdefault(p.vehicle, PeerBelief()).token(p.alive, t)
     return [Event(kind=EventKind.VEHICLES_MESSAGE, t=t, detail=f"vehicle {p.vehicle} {'up' if p.alive else 'down'}")]
 
 

@@ -41,6 +41,9 @@ class DaemonConfig:
     planner_slowdown_s: float = 0.0  # test hook: seconds slept per planner expansion
     seed: int = 0
     state_period_s: float = 0.5
+    # wall s a peer out of sight stays a member of the patrol plan: a lossy radio link drops the Zenoh lease (1 s)
+    # for 0.3-2.4 s at a time (measured at 10% loss + 50 ms), and each drop re-planned the fleet (slots joined anew)
+    member_grace_s: float = 3.0
     log_level: str = "info"
     log_format: str = "text"
     extra: dict[str, str] = field(default_factory=dict)
@@ -52,7 +55,7 @@ class DaemonConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("br_time_s", "safe_path_s", "broker_s", "margin_s", "planner_slowdown_s"):
+        for name in ("br_time_s", "safe_path_s", "broker_s", "margin_s", "planner_slowdown_s", "member_grace_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")

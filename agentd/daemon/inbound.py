@@ -224,7 +224,7 @@ class Inbound(Host):
             self._drop("liveliness", problem, plausibility.UNKNOWN_VEHICLE)
             return
         self.queue.put_nowait(PeerPresence(vehicle=info.vehicle, alive=alive))
-        self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).alive = alive
+        self.beliefs.peers.setdefault(info.vehicle, PeerBelief()).token(alive, self.clock.now())
 
     def _refuse(self, event: str, kind: str, reason: str, detail: object, *, logged: bool = False) -> None:
         """Count a refused GCS message in ``rejected_gcs`` and ``rejected_<reason>``; warn, rate-limited.

@@ -258,7 +258,8 @@ class NegotiationDriver:
                         deadline: float, valid: Callable[[Itinerary], bool],
                         peers: dict[int, VehicleSituation] | None = None,
                         gone: frozenset[int] = frozenset(), scheduled_at: float | None = None,
-                        dequeued_at: float | None = None, unobserved: int | None = None) -> Outcome:
+                        dequeued_at: float | None = None, unobserved: int | None = None,
+                        members: frozenset[int] | None = None) -> Outcome:
         """One epoch: every exchange of the negotiator (DSA: N_neg rounds + commit; patrol: one), before ``deadline``.
 
         ``scheduled_at`` (``time.monotonic()``) is when the epoch began on the shared clock, ``dequeued_at`` when its
@@ -282,8 +283,9 @@ class NegotiationDriver:
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
         stale = getattr(self.negotiator, "stale_plans", 0)
+        extra = {"members": members} if isinstance(self.negotiator, PatrolNegotiator) else {}
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
-                                       alive=alive, peers=peers)
+                                       alive=alive, peers=peers, **extra)
         if getattr(self.negotiator, "stale_plans", 0) > stale:
             k, idle, gap, held = self.negotiator.stale_reason  # type: ignore[attr-defined]
             log.info("patrol.plan_stale epoch=%d target=%s idle_steps=%d planned_gap_steps=%.1f held_until=%s "

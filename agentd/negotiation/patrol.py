@@ -388,22 +388,27 @@ class PatrolNegotiator:
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
               last_obs: Sequence[int], alive: frozenset[int] | None = None,
-              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
+              peers: Mapping[int, VehicleSituation] | None = None,
+              members: frozenset[int] | None = None) -> Action:
         """Announce my committed visit and my next scheduled one for ``epoch`` at step ``now``.
 
         ``peers``: what this vehicle knows of each peer's situation (position,
         committed visit, target it sits on), the starts of a new plan.
+        ``members``: the peers the plan is for (default ``alive``). The daemon
+        keeps a peer whose link dropped a moment ago among them, so that a
+        lossy link flapping does not re-plan the fleet each time; ``alive``
+        (who is in sight now) still decides whom a rejoin waits for.
         """
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
         self.state = State.AWAIT_PROPOSALS
         self._epoch, self._now, self._situation = epoch, now, situation
-        members = alive if alive is not None else frozenset(self.problem.homes)
+        in_sight = alive if alive is not None else frozenset(self.problem.homes)
         self._settle_claims(situation)
-        self._note_members(frozenset(members))
+        self._note_members(frozenset(in_sight))
         self._see_obs(last_obs)
         self._check_plan(now, last_obs)
-        self._refresh_plan(epoch, now, situation, members, peers or {}, last_obs)
+        self._refresh_plan(epoch, now, situation, in_sight | (members or frozenset()), peers or {}, last_obs)
         self._next = self._upcoming(now, situation)
         visits: list[Visit] = [situation.committed] if situation.committed is not None else []
         taking = False
