@@ -448,7 +448,7 @@ class Agent(Inbound, Catchup):
         return await self.driver.negotiate(
             epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
             last_obs=list(b.last_obs), unobserved=b.idle_since, alive=self.patrolling_peers(),
-            members=self.patrolling_peers(grace=self.config.member_grace_s * self.clock.speedup),
+            members=self.plan_members(),
             problem=b.problem, goal=b.goal, library=self.library,
             deadline=deadline - self.config.margin_s, valid=self.valid, peers=self.peer_situations(),
             gone=self.gone_peers(), scheduled_at=self._epoch_began_at(b.epoch, b.mission.epoch_s),
@@ -466,6 +466,10 @@ class Agent(Inbound, Catchup):
         b = self.beliefs
         return frozenset(v for v in b.alive_peers(self.clock.now(), grace=grace)
                          if b.peers[v].state is None or b.peers[v].state.mode.upper() not in LEAVING_MODES)
+
+    def plan_members(self) -> frozenset[int]:
+        """The peers the patrol plan is for: patrolling, or out of sight for less than ``member_grace_s`` (wall)."""
+        return self.patrolling_peers(grace=self.config.member_grace_s * self.clock.speedup)
 
     def gone_peers(self) -> frozenset[int]:
         """Silent peers known to be out of the way: last seen returning home or landing, or silent beyond their fuel.
@@ -620,6 +624,7 @@ class Agent(Inbound, Catchup):
             "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == MAV_CMD_NAV_WAYPOINT] if leg else [],
             "mavlink_target": leg.target if leg else None,
             "peers_alive": sorted(b.alive_peers(self.clock.now())),
+            "plan_members": sorted(self.plan_members()),
             "links": self.links.snapshot(self.clock.now()),
             "failures": sorted(b.failures),
             "link_ok": self.autopilot.link_ok,
