@@ -7,9 +7,12 @@ queryables are polled every :data:`STATUS_PERIOD_S` (counters, zones in force,
 the waypoints each autopilot holds); the vehicles' constraint sets every
 :data:`ZONES_PERIOD_S`, so zones added by any operator (``gcs nfz add`` in a
 terminal too) are drawn, each signature checked with the GCS public key. When
-the mission lists vehicle keys, a state or observation counts only if the
-vehicle it names signed it. A malformed message is dropped, counted and
-logged; nothing a vehicle sends can stop the feed.
+the mission lists vehicle keys, a state, observation or status reply counts
+only if the vehicle it names signed it; without ``--mission`` the signed
+mission is fetched before the first status round, so no reply is taken
+unchecked while the fleet serves one (if none does, the replies are shown and
+the log says once that they are unverified). A malformed message is dropped,
+counted and logged; nothing a vehicle sends can stop the feed.
 """
 
 from __future__ import annotations
@@ -21,18 +24,17 @@ from typing import Any
 
 from agentd import wire
 from agentd.daemon.catchup import CONSTRAINT_KINDS, active_zones
-from agentd.errors import MissionError, PeerProtocolError
-from agentd.model.template import parse_mission
+from agentd.errors import PeerProtocolError
 from agentd.security import PeerKeys, Verifier
 from agentd.transport.base import Closeable, TransportError
-from gcs.link import Link
+from gcs.link import Link, check_signed, newer_revision, peer_keys
 from gcs.live import FleetView
 
 log = logging.getLogger("gcs.serve")
 STATUS_PERIOD_S = 1.0  # status replies are a few kB each: once a second is plenty for counters
 STATUS_TIMEOUT_S = 0.8
 ZONES_PERIOD_S = 2.0
-MISSION_RETRY_S = 2.0
+MISSION_RETRY_S = 2.0  # at most this often, a dropped status reply makes the feed fetch the mission again
 
 
 class Feed:
@@ -46,6 +48,8 @@ class Feed:
         self._tasks: list[asyncio.Task[None]] = []
         self._keys_of: object = None  # the mission's vehicles tuple the keys below were made from
         self._keys: PeerKeys | None = None
+        self._fetched_at = -MISSION_RETRY_S
+        self._warned_unverified = False
 
     def start(self) -> None:
         k, t = self.link.keys, self.link.transport
@@ -81,9 +85,7 @@ class Feed:
         keys = self._peer_keys()
         if keys is not None:  # the map shows only what the vehicle itself said (docs/PROTOCOL.md "Vehicle identity")
             try:
-                if msg.vehicle not in keys:
-                    raise wire.MessageRejected("unknown_vehicle", f"vehicle {msg.vehicle} is not in the mission")
-                keys.verify(env)
+                check_signed(keys, env)
             except wire.MessageRejected as e:
                 self._drop(key, str(e))
                 return None
@@ -95,8 +97,7 @@ class Feed:
         if mission is None:
             return None
         if self._keys_of is not mission.vehicles:
-            raw = mission.vehicle_keys()
-            self._keys_of, self._keys = mission.vehicles, PeerKeys(raw) if raw else None
+            self._keys_of, self._keys = mission.vehicles, peer_keys(mission)
         return self._keys
 
     def _on_state(self, key: str, payload: bytes) -> None:
@@ -127,36 +128,39 @@ class Feed:
             await asyncio.sleep(max(0.05, period - (time.monotonic() - started)))
 
     async def poll_status(self) -> None:
-        """One status round; then fetch the mission if we have none or a vehicle flies a newer revision."""
-        poll = await self.link.statuses(STATUS_TIMEOUT_S)
+        """One status round, each reply checked against the mission's vehicle keys; the mission fetched as needed.
+
+        Fetched before the round while there is none (so the first replies are
+        checked too), and after it when a vehicle flies a newer revision, or a
+        reply was dropped (its vehicle may sign with a key only a newer
+        revision lists), at most every :data:`MISSION_RETRY_S`.
+        """
+        if self.fetch_mission and self.view.mission is None:
+            await self.poll_mission()
+        poll = await self.link.statuses(STATUS_TIMEOUT_S, self._peer_keys())
         for problem in poll.problems:
             self._drop("status", problem)
         for vid, status in poll.statuses.items():
             self.view.on_status(vid, status)
-        if self.fetch_mission:
-            current = self.view.mission.revision if self.view.mission else -1
-            revs = [s.get("revision") for s in poll.statuses.values() if type(s.get("revision")) is int]
-            if self.view.mission is None or (revs and max(revs) > current):
-                await self.poll_mission()
+        if self.view.mission is None:
+            if poll.statuses and not self._warned_unverified:
+                self._warned_unverified = True
+                log.warning("serve.status_unverified no vehicle serves a mission signed by --key yet: the status "
+                            "replies are shown unchecked against the vehicles' keys (give --mission FILE to check them)")
+        elif self.fetch_mission and (newer_revision(self.view.mission, poll.statuses) or (
+                poll.problems and time.monotonic() - self._fetched_at >= MISSION_RETRY_S)):
+            await self.poll_mission()
 
     async def poll_mission(self) -> None:
         """Ask the vehicles for the signed mission they fly and adopt the newest authentic one."""
         if self.verifier is None:
             return
-        best: wire.MissionOffer | None = None
-        for key, payload in await self.link.transport.query(self.link.keys.mission(), timeout=STATUS_TIMEOUT_S):
-            try:
-                msg = self.verifier.authentic(payload).message
-            except PeerProtocolError as e:
-                self._drop(key, str(e))
-                continue
-            if isinstance(msg, wire.MissionOffer) and (best is None or msg.revision > best.revision):
-                best = msg
-        if best is not None:
-            try:
-                self.view.set_mission(parse_mission(best.mission, source=f"mission revision {best.revision}"))
-            except MissionError as e:
-                self._drop(self.link.keys.mission(), str(e))
+        self._fetched_at = time.monotonic()
+        fetch = await self.link.mission(self.verifier, STATUS_TIMEOUT_S)
+        for problem in fetch.problems:
+            self._drop("mission", problem)
+        if fetch.mission is not None:
+            self.view.set_mission(fetch.mission)
 
     async def poll_zones(self) -> None:
         """The zones added in flight that are in force, from every vehicle's signed constraint set."""

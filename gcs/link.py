@@ -11,18 +11,27 @@ sees none still publishes or queries, in case presence is hidden by an ACL.
 
 The transport is injected (:data:`Opener`), so tests drive the same code over the
 in-memory hub of ``agentd.testing``.
+
+Trust. A status reply is believed only as far as the mission the GCS holds
+allows: when that mission (operator-signed, fetched with :meth:`Link.mission`,
+or a local file) lists vehicle keys, :meth:`Link.statuses` keeps a reply only
+if the vehicle it names signed it (docs/PROTOCOL.md, "Vehicle identity");
+anything else on the network could answer ``v/<N>/status`` as vehicle N.
 """
 
 from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Awaitable, Callable, Collection
+from collections.abc import Awaitable, Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from agentd import wire
-from agentd.errors import PeerProtocolError
+from agentd.errors import MissionError, PeerProtocolError
+from agentd.model.mission import Mission
+from agentd.model.template import parse_mission
+from agentd.security import PeerKeys, Verifier
 from agentd.transport.base import Transport
 from agentd.transport.keys import Keys
 from gcs.config import GcsConfig
@@ -45,6 +54,35 @@ class StatusPoll:
 
     statuses: dict[int, dict[str, Any]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+
+
+@dataclass
+class MissionFetch:
+    """The newest authentic mission the vehicles serve (None if none did), and the offers that were dropped."""
+
+    mission: Mission | None = None
+    problems: list[str] = field(default_factory=list)
+
+
+def peer_keys(mission: Mission | None) -> PeerKeys | None:
+    """The vehicle keys ``mission`` lists (None without a mission, or when it lists none: identity off)."""
+    raw = mission.vehicle_keys() if mission is not None else None
+    return PeerKeys(raw) if raw else None
+
+
+def check_signed(keys: PeerKeys, env: wire.Envelope) -> None:
+    """MessageRejected unless the vehicle ``env``'s body names is in the mission and signed it."""
+    vehicle = getattr(env.message, "vehicle", None)
+    if vehicle not in keys:
+        raise wire.MessageRejected("unknown_vehicle", f"{env.message.TYPE} of vehicle {vehicle}: "
+                                                      "the mission lists no such vehicle")
+    keys.verify(env)
+
+
+def newer_revision(mission: Mission | None, statuses: Mapping[int, Mapping[str, Any]]) -> bool:
+    """Whether to fetch the fleet's mission (again): none held, or a vehicle says it flies a newer revision."""
+    revs = [s.get("revision") for s in statuses.values() if type(s.get("revision")) is int]
+    return mission is None or bool(revs and max(revs) > mission.revision)
 
 
 class Link:
@@ -88,24 +126,66 @@ class Link:
         await self.transport.publish(key, payload)
         await asyncio.sleep(LINGER_S)
 
-    async def statuses(self, timeout: float) -> StatusPoll:
-        """Query every vehicle's status queryable once; malformed replies are reported, not fatal."""
+    async def statuses(self, timeout: float, keys: PeerKeys | None = None) -> StatusPoll:
+        """Query every vehicle's status queryable once; malformed replies are reported, not fatal.
+
+        With ``keys`` (the vehicle keys of the mission the GCS trusts) a reply
+        counts only if the vehicle it names signed it; of two genuine replies
+        of one vehicle the later (``t``) counts. Without, every well-formed
+        reply counts, the last of a vehicle winning.
+        """
         poll = StatusPoll()
         replies = await self.transport.query(self.keys.status("*"), timeout=timeout,
                                              payload=wire.encode(wire.StatusQuery(), sender="gcs"))
+        kept: dict[int, tuple[str, float]] = {}  # with keys: where each vehicle's reply came from, and its t
         for key, payload in replies:
             try:
-                msg = wire.decode(payload)
+                env = wire.decode_envelope(payload)
+                msg = env.message
                 if not isinstance(msg, wire.StatusReply):
                     raise PeerProtocolError(f"expected a status_reply, got {msg.TYPE}")
+                if keys is not None:
+                    check_signed(keys, env)
             except PeerProtocolError as e:
                 poll.problems.append(f"{key}: reply dropped ({e})")
                 continue
+            if keys is not None and msg.vehicle in kept:  # two genuine replies: the older one is played again
+                newer = msg.t > kept[msg.vehicle][1]
+                (old_key, old_t), new_t = ((kept[msg.vehicle], msg.t) if newer else ((key, msg.t), kept[msg.vehicle][1]))
+                poll.problems.append(f"{old_key}: reply dropped (replayed: vehicle {msg.vehicle} signed it at "
+                                     f"t={old_t:g}, and another reply at t={new_t:g})")
+                if not newer:
+                    continue
+            kept[msg.vehicle] = (key, msg.t)
             status = dict(msg.status)
             status.setdefault("vehicle", msg.vehicle)
             status.setdefault("t", msg.t)
             poll.statuses[msg.vehicle] = status
         return poll
+
+    async def mission(self, verifier: Verifier, timeout: float) -> MissionFetch:
+        """Ask the vehicles for the signed mission they fly; the newest one ``verifier`` finds authentic.
+
+        An offer not signed by a key the verifier trusts, or one whose mission
+        does not parse, is reported in ``problems``; the replay guard is not
+        consulted (every vehicle serves the same bytes) and nothing is recorded.
+        """
+        fetch = MissionFetch()
+        best: wire.MissionOffer | None = None
+        for key, payload in await self.transport.query(self.keys.mission(), timeout=timeout):
+            try:
+                msg = verifier.authentic(payload).message
+            except PeerProtocolError as e:
+                fetch.problems.append(f"{key}: mission dropped ({e})")
+                continue
+            if isinstance(msg, wire.MissionOffer) and (best is None or msg.revision > best.revision):
+                best = msg
+        if best is not None:
+            try:
+                fetch.mission = parse_mission(best.mission, source=f"mission revision {best.revision}")
+            except MissionError as e:
+                fetch.problems.append(f"{self.keys.mission()}: mission dropped ({e})")
+        return fetch
 
     async def close(self) -> None:
         self._watch.close()

@@ -19,9 +19,10 @@ import aiohttp
 import pytest
 
 from agentd import wire
+from agentd.model.mission import Mission
 from agentd.model.template import load_mission
-from agentd.security import (Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw, sign_message,
-                             sign_peer)
+from agentd.security import (SigningKey, Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw,
+                             sign_message, sign_peer)
 from agentd.testing import MemoryHub
 from agentd.transport.keys import Keys
 from gcs import actions, commands, messages
@@ -280,27 +281,79 @@ async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path
         assert s.view.vehicles[1].state is None  # nothing of the forged state was taken
 
 
+def keyed(tmp_path: Path) -> tuple[dict[int, SigningKey], Mission]:
+    """Vehicle keys 1..4, and the example mission listing them."""
+    keys = {v: load_signing_key(generate_keypair(tmp_path / "ids", f"vehicle-{v}")[0]) for v in (1, 2, 3, 4)}
+    return keys, replace(MISSION, vehicles=tuple(replace(v, key=public_raw(keys[v.id].public)) for v in MISSION.vehicles))
+
+
+def forged_status(vid: int, key: SigningKey | None = None) -> bytes:
+    msg = wire.StatusReply(vehicle=vid, t=0.0, status={"vehicle": vid, "mode": "FORGED", "revision": 99})
+    return sign_peer(msg, key) if key is not None else wire.encode(msg)
+
+
+def statuses_shown(view: FleetView) -> list[dict]:  # type: ignore[type-arg]
+    """Every status reply the view takes from now on, in order."""
+    shown: list[dict] = []  # type: ignore[type-arg]
+    taken = view.on_status
+    view.on_status = lambda vid, status: (shown.append(dict(status)), taken(vid, status))  # type: ignore[method-assign]
+    return shown
+
+
 @sync
 async def test_with_vehicle_keys_in_the_mission_the_map_shows_only_what_each_vehicle_signed(tmp_path: Path) -> None:
-    keys = {v: load_signing_key(generate_keypair(tmp_path / "ids", f"vehicle-{v}")[0]) for v in (1, 2, 3, 4)}
+    keys, mission = keyed(tmp_path)
     s = Served(tmp_path, token=None)
-    s.view = FleetView(replace(MISSION, vehicles=tuple(replace(v, key=public_raw(keys[v.id].public))
-                                                       for v in MISSION.vehicles)))
+    s.view = FleetView(mission)
+    for v in s.vehicles:  # the genuine vehicles sign their status replies
+        v.key = keys[v.vehicle]
+    shown = statuses_shown(s.view)
+    s.hub.transport("forger-1").queryable(K.status(1), lambda k, p: forged_status(1))  # unsigned
+    s.hub.transport("forger-2").queryable(K.status(2), lambda k, p: forged_status(2, keys[3]))  # 3 speaking for 2
+    s.hub.transport("forger-3").queryable(K.status(3), lambda k, p: forged_status(3, keys[4]))  # 3 is not flying
     async with s:
+        for _ in range(100):
+            if len(shown) >= 2:
+                break
+            await asyncio.sleep(0.02)
+        assert sorted(st["vehicle"] for st in shown[:2]) == [1, 2] and not [st for st in shown if st.get("mode") == "FORGED"]
+        assert sorted(s.view.vehicles) == [1, 2]  # vehicle 3 is not shown as answering
+        dropped = s.view.counters["dropped"]
+        assert dropped >= 3  # the three forged replies of the first round
         t = s.hub.transport("rogue")
         await t.publish(K.state(1), wire.encode(state(1, 400.0, 400.0)))  # unsigned
         await t.publish(K.state(1), sign_peer(state(1, 400.0, 400.0), keys[2]))  # vehicle 2 speaking for 1
         for _ in range(100):
-            if s.view.counters["dropped"] >= 2:
+            if s.view.counters["dropped"] >= dropped + 2:
                 break
             await asyncio.sleep(0.02)
-        assert s.view.counters["dropped"] == 2 and s.view.vehicles[1].state is None
+        assert s.view.counters["dropped"] >= dropped + 2 and s.view.vehicles[1].state is None
         await t.publish(K.state(1), sign_peer(state(1, 10.0, 20.0), keys[1]))
         for _ in range(100):
             if s.view.vehicles[1].state is not None:
                 break
             await asyncio.sleep(0.02)
         assert s.view.vehicles[1].state is not None and s.view.vehicles[1].state.position == (10.0, 20.0)
+        assert not [st for st in shown if st.get("mode") == "FORGED"]
+
+
+@sync
+async def test_the_fetched_mission_checks_even_the_first_status_round(tmp_path: Path) -> None:
+    keys, mission = keyed(tmp_path)
+    s = Served(tmp_path, token=None, mission=False)
+    for v in s.vehicles:
+        v.key, v.mission_envelope = keys[v.vehicle], sign_message(messages.mission_offer(mission, 5, 0.0, "demo"),
+                                                                 load_signing_key(s.priv))
+    shown = statuses_shown(s.view)
+    s.hub.transport("forger").queryable(K.status(2), lambda k, p: forged_status(2))
+    async with s:
+        for _ in range(200):
+            if len(shown) >= 4:  # two rounds
+                break
+            await asyncio.sleep(0.02)
+        assert s.view.mission is not None and s.view.mission.revision == 5
+        assert len(shown) >= 4 and not [st for st in shown if st.get("mode") == "FORGED"], shown
+        assert s.view.counters["dropped"] >= 2  # the forged reply of each round
 
 
 @sync
