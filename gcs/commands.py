@@ -30,7 +30,7 @@ Examples:
   gcs keygen keys/ --vehicle 2          (vehicle 2's key pair and its mission key line)
   gcs validate deploy/missions/example.yaml
   gcs upload deploy/missions/example.yaml --key keys/gcs.key --connect tcp/127.0.0.1:7501
-  gcs status --connect tcp/127.0.0.1:7501
+  gcs status --key keys/gcs.pub --connect tcp/127.0.0.1:7501
   gcs nfz add --id crane --polygon "100,100 140,100 140,150" --key keys/gcs.key
   gcs nfz remove --id crane --key keys/gcs.key
   gcs rtl --vehicle 2 --key keys/gcs.key
@@ -65,6 +65,14 @@ def _vehicle(p: argparse.ArgumentParser) -> None:
                         "vehicles say they fly, asked before signing); 'any': whichever each vehicle flies")
 
 
+def _trust(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--key", type=Path, metavar="FILE", help="the GCS's Ed25519 key (gcs.key, or just gcs.pub): fetch the mission the "
+                                            "vehicles serve, signed by it, and show only the status replies signed "
+                                            "by the vehicle they name when that mission lists vehicle keys")
+    p.add_argument("--mission", type=Path, metavar="FILE", help="check the status replies against the vehicle keys this mission file "
+                                                "lists instead (a fleet started from mission files serves none)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gcs", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     _global_options(parser, sub=False)
@@ -92,10 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("status", "query every vehicle's status once and print a table")
     p.add_argument("--json", action="store_true", help="print the vehicles' status dicts as JSON")
+    _trust(p)
 
     p = add("watch", "live status: re-query and reprint until Ctrl-C or --duration")
     p.add_argument("--interval", type=float, default=1.0, metavar="S", help="seconds between queries (default 1)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
+    _trust(p)
 
     for noun, help_ in (("nfz", "no-fly zones"), ("threat", "threat zones")):
         group = add(noun, help_).add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -172,9 +182,11 @@ async def execute(args: argparse.Namespace, *, opener: Opener | None = None, out
     if c == "upload":
         return await operations.upload(config, args.mission, args.key, args.revision, opener=opener, out=out)
     if c == "status":
-        return await operations.status(config, as_json=args.json, opener=opener, out=out)
+        return await operations.status(config, as_json=args.json, key=args.key, mission=args.mission, opener=opener,
+                                       out=out)
     if c == "watch":
-        return await operations.watch(config, interval=args.interval, duration=args.duration, opener=opener, out=out)
+        return await operations.watch(config, interval=args.interval, duration=args.duration, key=args.key,
+                                      mission=args.mission, opener=opener, out=out)
     if c == "serve":
         return await serve_cli.serve(config, args, opener=opener, out=out)
     target = messages.parse_vehicle(args.vehicle)

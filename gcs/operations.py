@@ -18,14 +18,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
 from agentd.errors import MissionError
 from agentd.model.mission import Mission
 from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat, vehicle_key_text
-from agentd.security import SigningKey, generate_keypair, key_id, load_signing_key, public_raw, sign_message
+from agentd.security import (SigningKey, Verifier, generate_keypair, key_id, load_signing_key, load_verify_keys,
+                             public_raw, sign_message)
 from gcs import messages
 from gcs.config import GcsConfig
 from gcs.errors import GcsFailure, UsageError
-from gcs.link import Link, Opener, open_zenoh
+from gcs.link import Link, Opener, newer_revision, open_zenoh, peer_keys
 from gcs.logs import merge, read_observations
 from gcs.report import build_report, choose_window, with_added_zones, write_report
 from gcs.status import headline, render_table
@@ -173,21 +176,82 @@ async def upload(config: GcsConfig, mission_path: Path, key_path: Path, revision
 # --- status and watch ---
 
 
-async def _poll(link: Link, config: GcsConfig, wait_presence: bool) -> list[dict[str, Any]]:
+class StatusTrust:
+    """What ``gcs status`` and ``gcs watch`` check the status replies against (docs/PROTOCOL.md, "Vehicle identity").
+
+    The vehicle keys of a trusted mission: the ``--mission`` file, or the
+    newest mission the vehicles serve signed by the operator's ``--key``
+    (fetched as ``gcs serve`` does). Without either, or when no vehicle serves
+    an authentic one, the replies are shown unchecked and stderr says so once.
+    """
+
+    def __init__(self, *, key: Path | None = None, mission: Path | None = None, fleet: str) -> None:
+        self.mission = load_mission(mission) if mission is not None else None
+        self.verifier = Verifier([_operator_public(key)], fleet=fleet) if key is not None and mission is None else None
+        self.warned = False
+        self.stale = False  # a vehicle said it flies a newer revision than self.mission: fetch before the next round
+
+    async def fetch(self, link: Link, timeout: float) -> None:
+        """Adopt the newest authentic mission the vehicles serve (with ``--key``; a file is kept as given)."""
+        if self.verifier is None:
+            return
+        fetch = await link.mission(self.verifier, timeout)
+        for problem in fetch.problems:
+            print(f"gcs: warning: {problem}", file=sys.stderr)
+        if fetch.mission is not None:
+            self.mission = fetch.mission
+
+    def warn_unverified(self) -> None:
+        """Say once on stderr that the replies are shown unchecked, when there is no trusted mission."""
+        if self.mission is not None or self.warned:
+            return
+        self.warned = True
+        why = ("no vehicle served a mission signed by --key (a fleet started from mission files serves none: "
+               "give --mission FILE)" if self.verifier is not None else
+               "give --key (the GCS's key: the signed mission the vehicles serve lists their keys) or --mission FILE")
+        print(f"gcs: warning: status replies unverified, anyone on the network could answer as a vehicle: {why}",
+              file=sys.stderr)
+
+
+def _operator_public(path: Path) -> Ed25519PublicKey:
+    """The operator's public key from its ``.pub`` or from the private key itself (whichever ``path`` holds)."""
+    try:
+        return next(iter(load_verify_keys([path]).values()))
+    except MissionError:
+        pass
+    try:
+        return load_signing_key(path).public
+    except MissionError:
+        raise MissionError("expected the GCS's Ed25519 key: its private key (gcs.key) or public key (gcs.pub)",
+                           source=str(path)) from None
+
+
+async def _poll(link: Link, config: GcsConfig, trust: StatusTrust, wait_presence: bool) -> list[dict[str, Any]]:
+    """One status round: the mission first when there is none (or the last round saw a newer revision)."""
     if wait_presence:
         await link.presence(None, time.monotonic() + config.timeout_s)
-    poll = await link.statuses(config.timeout_s)
+    if trust.mission is None or trust.stale:
+        await trust.fetch(link, config.timeout_s)
+    poll = await link.statuses(config.timeout_s, peer_keys(trust.mission))
     for problem in poll.problems:
         print(f"gcs: warning: {problem}", file=sys.stderr)
+    if poll.statuses:
+        trust.warn_unverified()
+    trust.stale = trust.mission is not None and newer_revision(trust.mission, poll.statuses)
     return [poll.statuses[v] for v in sorted(poll.statuses)]
 
 
-async def status(config: GcsConfig, *, as_json: bool = False, opener: Opener | None = None,
-                 out: TextIO | None = None) -> int:
-    """Query every vehicle once and print the table (or the raw status dicts as JSON)."""
+async def status(config: GcsConfig, *, as_json: bool = False, key: Path | None = None, mission: Path | None = None,
+                 opener: Opener | None = None, out: TextIO | None = None) -> int:
+    """Query every vehicle once and print the table (or the raw status dicts as JSON).
+
+    With ``key`` or ``mission``, only replies the vehicle they name signed are
+    shown when the mission lists vehicle keys (see :class:`StatusTrust`).
+    """
+    trust = StatusTrust(key=key, mission=mission, fleet=config.fleet)
     link = await _open(config, opener)
     try:
-        statuses = await _poll(link, config, wait_presence=True)
+        statuses = await _poll(link, config, trust, wait_presence=True)
     finally:
         await link.close()
     if as_json:
@@ -202,13 +266,14 @@ async def status(config: GcsConfig, *, as_json: bool = False, opener: Opener | N
     return 0
 
 
-async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | None = None,
-                opener: Opener | None = None, out: TextIO | None = None) -> int:
+async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | None = None, key: Path | None = None,
+                mission: Path | None = None, opener: Opener | None = None, out: TextIO | None = None) -> int:
     """Re-query and reprint the status table every ``interval`` s until Ctrl-C or ``duration``."""
     if not interval > 0:
         raise UsageError("--interval", f"expected seconds > 0, got {interval:g}")
     if duration is not None and not duration > 0:
         raise UsageError("--duration", f"expected seconds > 0, got {duration:g}")
+    trust = StatusTrust(key=key, mission=mission, fleet=config.fleet)
     out = sys.stdout if out is None else out
     tty = out.isatty()
     end = None if duration is None else time.monotonic() + duration
@@ -217,7 +282,7 @@ async def watch(config: GcsConfig, *, interval: float = 1.0, duration: float | N
         first = True
         while end is None or time.monotonic() < end:
             started = time.monotonic()
-            statuses = await _poll(link, config, wait_presence=first)
+            statuses = await _poll(link, config, trust, wait_presence=first)
             first = False
             stamp = time.strftime("%H:%M:%S")
             text = f"{headline(statuses, config.fleet)} at {stamp}"

@@ -8,16 +8,20 @@ import io
 import json
 import os
 import stat
+from dataclasses import replace
 from pathlib import Path
 
+import msgpack
 import pytest
+import yaml
 
 from agentd import wire
 from agentd.model.template import load_mission, mission_to_dict, parse_mission
-from agentd.security import Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw
+from agentd.security import (Verifier, generate_keypair, load_signing_key, load_verify_keys, public_raw, sign_message,
+                             sign_peer)
 from agentd.testing import MemoryHub
 from agentd.transport.keys import Keys
-from gcs import commands
+from gcs import commands, messages
 from gcs.testing import FakeVehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -249,6 +253,149 @@ def test_watch_appends_tables_when_not_a_tty(key):
     assert rc == 0
     assert "\x1b[" not in out
     assert 3 <= out.count("VEHICLE  MODE") <= 6
+
+
+# --- status and watch with vehicle identity: a reply counts only if the vehicle it names signed it ---
+
+
+def keyed_example(tmp_path):
+    """Vehicle keys 1..4, and the example mission listing them (revision 5)."""
+    ids = {v: load_signing_key(generate_keypair(tmp_path / "ids", f"vehicle-{v}")[0]) for v in (1, 2, 3, 4)}
+    m = load_mission(EXAMPLE)
+    return ids, replace(m, revision=5, vehicles=tuple(replace(v, key=public_raw(ids[v.id].public)) for v in m.vehicles))
+
+
+def reply(vid, key=None, t=0.0, **status):
+    """A status reply for vehicle ``vid`` that is not what the vehicle said; signed with ``key`` if given."""
+    msg = wire.StatusReply(vehicle=vid, t=t, status={"vehicle": vid, "mode": "FORGED", "revision": 5, **status})
+    return sign_peer(msg, key) if key is not None else wire.encode(msg)
+
+
+def answer(g, name, vid, payload):
+    g.hub.transport(name).queryable(K.status(vid), lambda k, p: payload)
+
+
+def offered(mission, signer):
+    return sign_message(messages.mission_offer(mission, mission.revision, 0.0, "demo"), signer)
+
+
+@pytest.mark.parametrize("trust", ["private key", "public key", "mission file"])
+def test_with_vehicle_keys_status_shows_only_the_replies_each_vehicle_signed(tmp_path, key, trust, capsys):
+    ids, mission = keyed_example(tmp_path)
+    path = tmp_path / "keyed.yaml"
+    path.write_text(yaml.safe_dump(mission_to_dict(mission)))
+    stranger = load_signing_key(generate_keypair(tmp_path / "stranger")[0])
+    option = {"private key": ["--key", str(key[0])], "public key": ["--key", str(key[1])],
+              "mission file": ["--mission", str(path)]}[trust]
+    tampered = msgpack.unpackb(sign_peer(wire.StatusReply(vehicle=2, t=0.0, status={"vehicle": 2}), ids[2]))
+    tampered["body"]["status"] = {"vehicle": 2, "mode": "FORGED", "counters": {"deadline_misses": 0}}
+
+    async def go(g):
+        for v in (1, 2):  # the genuine vehicles: they serve the signed mission and sign their replies
+            g.vehicle(v, key[1], revision=5, key=ids[v]).mission_envelope = offered(mission, load_signing_key(key[0]))
+        # a mission listing no vehicle keys (identity off) signed by someone else: refused, identity stays on
+        unkeyed = replace(mission, revision=9, vehicles=load_mission(EXAMPLE).vehicles)
+        g.hub.transport("downgrade").queryable(K.mission(), lambda k, p: offered(unkeyed, stranger))
+        answer(g, "f1", 1, reply(1))  # unsigned
+        answer(g, "f2", 2, reply(2, ids[3]))  # vehicle 3 speaking for vehicle 2
+        answer(g, "f3", 2, msgpack.packb(tampered, use_bin_type=True))  # vehicle 2's signature, another body
+        answer(g, "f4", 3, reply(3, stranger))  # vehicle 3 of the mission, which is not flying
+        answer(g, "f5", 7, reply(7, stranger))  # not in the mission at all
+        return await g.gcs("status", *option)
+
+    g, (rc, out) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "fleet demo: 2 vehicles; mission fake rev 5 ×2", out
+    assert [ln.split()[:2] for ln in lines[2:]] == [["1", "AUTO.MISSION"], ["2", "AUTO.MISSION"]]
+    assert "FORGED" not in out
+    for words in ("uav/demo/v/1/status: reply dropped (unsigned: status_reply of vehicle 1 carries no signature",
+                  "uav/demo/v/2/status: reply dropped (wrong_key: status_reply of vehicle 2 is signed with vehicle "
+                  "3's key)",
+                  "uav/demo/v/2/status: reply dropped (bad_signature: status_reply of vehicle 2: signature does not",
+                  f"uav/demo/v/3/status: reply dropped (wrong_key: status_reply of vehicle 3 is signed with key "
+                  f"{stranger.id}, which the mission does not list)",
+                  "uav/demo/v/7/status: reply dropped (unknown_vehicle: status_reply of vehicle 7: the mission lists "
+                  "no such vehicle)"):
+        assert f"gcs: warning: {words}" in err, err
+    assert err.count("reply dropped") == 5 and "unverified" not in err and "Traceback" not in err
+    if trust != "mission file":
+        assert f"mission dropped (unknown_key: mission revision 9 signed by untrusted key {stranger.id})" in err
+
+
+def test_watch_with_vehicle_keys_drops_the_forged_replies_every_round(tmp_path, key, capsys):
+    ids, mission = keyed_example(tmp_path)
+
+    async def go(g):
+        g.vehicle(1, key[1], revision=5, key=ids[1]).mission_envelope = offered(mission, load_signing_key(key[0]))
+        answer(g, "forger", 1, reply(1, ids[2]))
+        return await g.gcs("watch", "--key", str(key[1]), "--interval", "0.2", "--duration", "0.9")
+
+    g, (rc, out) = on_ground(go)
+    err = capsys.readouterr().err
+    rounds = out.count("VEHICLE  MODE")
+    assert rc == 0 and rounds >= 3 and "FORGED" not in out and out.count("\n1 ") == rounds, out
+    assert err.count("wrong_key: status_reply of vehicle 1 is signed with vehicle 2's key") == rounds, err
+
+
+@pytest.mark.parametrize("forger_first", [True, False])
+def test_of_two_genuine_replies_of_a_vehicle_the_older_is_a_replay(tmp_path, key, forger_first, capsys):
+    ids, mission = keyed_example(tmp_path)
+    recorded = reply(1, ids[1], t=10.0)  # what vehicle 1 really said at t=10, played again
+
+    async def go(g):
+        if forger_first:
+            answer(g, "forger", 1, recorded)
+        v = g.vehicle(1, key[1], revision=5, key=ids[1])
+        v.t, v.mission_envelope = 50.0, offered(mission, load_signing_key(key[0]))
+        if not forger_first:
+            answer(g, "forger", 1, recorded)
+        return await g.gcs("status", "--json", "--key", str(key[0]))
+
+    g, (rc, out) = on_ground(go)
+    (doc,) = json.loads(out)
+    assert rc == 0 and doc["mode"] == "AUTO.MISSION", doc
+    assert "reply dropped (replayed: vehicle 1 signed it at t=10, and another reply at t=50)" in capsys.readouterr().err
+
+
+def test_without_a_trusted_mission_status_says_once_that_the_replies_are_unverified(tmp_path, key, capsys):
+    async def go(g):
+        g.vehicle(1, key[1])
+        answer(g, "forger", 2, reply(2))  # shown: nothing to check it against
+        plain = await g.gcs("watch", "--interval", "0.2", "--duration", "0.7")
+        served_none = await g.gcs("status", "--key", str(key[0]))
+        return plain, served_none
+
+    g, ((rc1, out1), (rc2, out2)) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc1 == rc2 == 0 and "FORGED" in out1 and "FORGED" in out2
+    assert err.count("status replies unverified") == 2, err  # once for the whole watch, once for the status
+    assert "unverified, anyone on the network could answer as a vehicle: give --key" in err
+    assert "no vehicle served a mission signed by --key (a fleet started from mission files serves none: give " \
+           "--mission FILE)" in err
+
+
+def test_with_a_mission_listing_no_vehicle_keys_status_is_unchanged(tmp_path, key, capsys):
+    async def go(g):
+        v = g.vehicle(1, key[1], revision=5)
+        v.mission_envelope = offered(replace(load_mission(EXAMPLE), revision=5), load_signing_key(key[0]))
+        answer(g, "other", 7, reply(7))  # any well-formed reply is shown, as before identity
+        return await g.gcs("status", "--key", str(key[0]))
+
+    g, (rc, out) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc == 0 and [ln.split()[:2] for ln in out.splitlines()[2:]] == [["1", "AUTO.MISSION"], ["7", "FORGED"]]
+    assert "dropped" not in err and "unverified" not in err, err
+
+
+def test_a_bad_trust_key_file_exits_2_before_any_session(tmp_path, capsys):
+    bogus = tmp_path / "gcs.pub"
+    bogus.write_text("not a key")
+    g, (rc, _) = on_ground(lambda g: g.gcs("status", "--key", str(bogus)))
+    err = capsys.readouterr().err
+    assert rc == 2 and f"{bogus}: expected the GCS's Ed25519 key: its private key (gcs.key) or public key" in err
+    assert g.opened == 0
 
 
 # --- commands ---

@@ -6,13 +6,17 @@ Unit level: ``security.sign_peer`` / ``PeerKeys`` (who signed) and
 vehicle; a "peer" on the hub speaks for vehicle 2 with vehicle 2's real key, an
 attacker without it. Unsigned, wrongly signed, signed-by-another-vehicle and
 replayed messages are dropped and counted by reason; a liveliness token alone
-(a ghost, or a real vehicle gone silent) does not make a peer present. The
-multi-process version: tests/test_fleet_spoofing.py.
+(a ghost, or a real vehicle gone silent) does not make a peer present; and
+``gcs status`` shows the agent only as its signed status reply says, not as a
+forger answering its status queryable does. The multi-process version:
+tests/test_fleet_spoofing.py.
 """
 
 from __future__ import annotations
 
 import asyncio
+import io
+import json
 import subprocess
 import sys
 import time
@@ -36,6 +40,7 @@ from agentd.security import (MAX_AGE_WALL_S, PeerKeys, ReplayGuard, SigningKey, 
 from agentd.store import StateStore
 from agentd.testing import MemoryHub, until
 from agentd.transport.keys import Keys
+from gcs import commands
 from tests.test_agent_inprocess import FakeAutopilot
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "deploy" / "missions" / "example.yaml"
@@ -277,3 +282,52 @@ def test_a_constraint_set_must_be_signed_by_the_vehicle_that_serves_it(tmp_path:
         store.close()
 
     asyncio.run(go())
+
+
+def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    keys = vehicle_keys(tmp_path)
+    mission = keyed(load_mission(EXAMPLE), keys)
+    path = tmp_path / "keyed.yaml"
+    path.write_text(yaml.safe_dump(mission_to_dict(mission)))
+    k = Keys("demo")
+
+    async def go() -> tuple[list[dict], list[dict]]:  # type: ignore[type-arg]
+        hub = MemoryHub()
+        agent, store = _agent(tmp_path, hub, mission, keys[1])
+        reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
+        running = asyncio.create_task(agent.run())
+        forger = hub.transport("forger")
+
+        def forged(vid: int, key: SigningKey | None) -> bytes:
+            msg = wire.StatusReply(vehicle=vid, t=agent.clock.now(), status={"vehicle": vid, "mode": "FORGED"})
+            return sign_peer(msg, key) if key is not None else wire.encode(msg)
+
+        forger.queryable(k.status(1), lambda key, payload: forged(1, None))  # hides vehicle 1's counters
+        forger.queryable(k.status(2), lambda key, payload: forged(2, keys[3]))  # vehicle 3 speaking for 2
+        docs = []
+        try:
+            await until(lambda: agent.beliefs.mission is not None, 5.0, what="vehicle 1 flying its mission")
+            for i, trusted in enumerate((path, EXAMPLE)):  # the keyed mission; the same without keys (identity off)
+                out = io.StringIO()
+
+                async def opener(config: object, i: int = i) -> object:
+                    return hub.transport(f"gcs-{i}")
+
+                argv = ["status", "--json", "--timeout", "2", "--mission", str(trusted)]
+                assert await commands.run(argv, opener=opener, out=out) == 0  # type: ignore[arg-type]
+                docs.append(json.loads(out.getvalue()))
+        finally:
+            agent.stop()
+            await asyncio.wait_for(running, 5.0)
+            reporting.cancel()
+            store.close()
+        return docs[0], docs[1]
+
+    keyed_doc, plain_doc = asyncio.run(asyncio.wait_for(go(), 40.0))
+    err = capsys.readouterr().err
+    (one,) = keyed_doc
+    assert one["vehicle"] == 1 and one["mode"] != "FORGED" and "deadline_misses" in one["counters"], one
+    assert "uav/demo/v/1/status: reply dropped (unsigned: status_reply of vehicle 1 carries no signature" in err
+    assert "uav/demo/v/2/status: reply dropped (wrong_key: status_reply of vehicle 2 is signed with vehicle 3's key" in err
+    assert sorted(d["vehicle"] for d in plain_doc) == [1, 2]  # identity off: every well-formed reply, as before
+    assert "unverified" not in err
