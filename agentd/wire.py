@@ -571,7 +571,7 @@ def decode(payload: bytes) -> Message:
 
     A vehicle's message is returned whether it carries the vehicle's signature
     or not, unchecked: the daemon checks it against the mission's keys
-    (``inbound.py``); tools that only read (status, feeds) need not.
+    (``inbound.py``), the GCS against the mission it trusts (``gcs/link.py``).
     """
     env = decode_envelope(payload)
     if env.message.TYPE in SIGNED_TYPES:

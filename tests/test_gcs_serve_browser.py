@@ -59,7 +59,8 @@ def setup(tmp_path_factory: pytest.TempPathFactory):
         with fleet:
             connect = [a for v in fleet.vehicles for a in ("--connect", fleet.endpoint(v))]
             with ServeProcess(["--listen", "127.0.0.1:0", "--key", str(work / "keys" / "gcs.key"),
-                               "--mission", str(MISSION), "--fleet", fleet.fleet, *connect], work / "serve.log") as srv:
+                               "--mission", str(fleet.mission), "--fleet", fleet.fleet, *connect],  # keyed copy
+                              work / "serve.log") as srv:
                 yield fleet, srv, browser, work
                 assert srv.stop(timeout=5.0) == 0, "gcs serve did not stop cleanly on SIGTERM with a page open"
     finally:
@@ -69,7 +70,9 @@ def setup(tmp_path_factory: pytest.TempPathFactory):
 def gcs_status(fleet: Fleet) -> dict[int, dict]:
     connect = [a for v in fleet.vehicles for a in ("--connect", fleet.endpoint(v))]
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, *connect, "--timeout", "3",
-                        "status", "--json"], capture_output=True, text=True, timeout=30)
+                        "status", "--json", "--mission", str(fleet.mission)], capture_output=True, text=True, timeout=30)
+    # identity is on (the keyed copy lists a key per vehicle): a genuine daemon's signed reply must never be dropped
+    assert "reply dropped" not in r.stderr and "unverified" not in r.stderr, r.stderr
     return {s["vehicle"]: s for s in json.loads(r.stdout)} if r.returncode == 0 else {}
 
 
