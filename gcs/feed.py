@@ -146,7 +146,7 @@ class Feed:
             if poll.statuses and not self._warned_unverified:
                 self._warned_unverified = True
                 log.warning("serve.status_unverified no vehicle serves a mission signed by --key yet: the status "
-                            "replies are shown unchecked against the vehicles' keys (give --mission FILE to check them)")
+                            "replies are shown unchecked against the vehicles' keys (--mission FILE checks them)")
         elif self.fetch_mission and (newer_revision(self.view.mission, poll.statuses) or (
                 poll.problems and time.monotonic() - self._fetched_at >= MISSION_RETRY_S)):
             await self.poll_mission()
@@ -159,8 +159,9 @@ class Feed:
         fetch = await self.link.mission(self.verifier, STATUS_TIMEOUT_S)
         for problem in fetch.problems:
             self._drop("mission", problem)
-        if fetch.mission is not None:
-            self.view.set_mission(fetch.mission)
+        held = self.view.mission
+        if fetch.mission is not None and (held is None or fetch.mission.revision >= held.revision):
+            self.view.set_mission(fetch.mission)  # never back to an older revision a laggard still serves
 
     async def poll_zones(self) -> None:
         """The zones added in flight that are in force, from every vehicle's signed constraint set."""

@@ -198,7 +198,7 @@ class StatusTrust:
         fetch = await link.mission(self.verifier, timeout)
         for problem in fetch.problems:
             print(f"gcs: warning: {problem}", file=sys.stderr)
-        if fetch.mission is not None:
+        if fetch.mission is not None and (self.mission is None or fetch.mission.revision >= self.mission.revision):
             self.mission = fetch.mission
 
     def warn_unverified(self) -> None:

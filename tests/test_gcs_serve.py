@@ -284,7 +284,8 @@ async def test_malformed_vehicle_messages_are_dropped_and_counted(tmp_path: Path
 def keyed(tmp_path: Path) -> tuple[dict[int, SigningKey], Mission]:
     """Vehicle keys 1..4, and the example mission listing them."""
     keys = {v: load_signing_key(generate_keypair(tmp_path / "ids", f"vehicle-{v}")[0]) for v in (1, 2, 3, 4)}
-    return keys, replace(MISSION, vehicles=tuple(replace(v, key=public_raw(keys[v.id].public)) for v in MISSION.vehicles))
+    listed = tuple(replace(v, key=public_raw(keys[v.id].public)) for v in MISSION.vehicles)
+    return keys, replace(MISSION, vehicles=listed)
 
 
 def forged_status(vid: int, key: SigningKey | None = None) -> bytes:
@@ -316,7 +317,8 @@ async def test_with_vehicle_keys_in_the_mission_the_map_shows_only_what_each_veh
             if len(shown) >= 2:
                 break
             await asyncio.sleep(0.02)
-        assert sorted(st["vehicle"] for st in shown[:2]) == [1, 2] and not [st for st in shown if st.get("mode") == "FORGED"]
+        assert sorted(st["vehicle"] for st in shown[:2]) == [1, 2]
+        assert not [st for st in shown if st.get("mode") == "FORGED"]
         assert sorted(s.view.vehicles) == [1, 2]  # vehicle 3 is not shown as answering
         dropped = s.view.counters["dropped"]
         assert dropped >= 3  # the three forged replies of the first round
@@ -354,6 +356,44 @@ async def test_the_fetched_mission_checks_even_the_first_status_round(tmp_path: 
         assert s.view.mission is not None and s.view.mission.revision == 5
         assert len(shown) >= 4 and not [st for st in shown if st.get("mode") == "FORGED"], shown
         assert s.view.counters["dropped"] >= 2  # the forged reply of each round
+
+
+@sync
+async def test_a_fleet_rekeyed_by_a_newer_revision_is_followed_and_an_older_one_never_taken_back(tmp_path: Path) -> None:
+    old_keys, rev5 = keyed(tmp_path / "old")
+    new_keys, rev6 = keyed(tmp_path / "new")
+    s = Served(tmp_path, token=None, mission=False)
+    gcs = load_signing_key(s.priv)
+    offer5 = sign_message(messages.mission_offer(rev5, 5, 0.0, "demo"), gcs)
+    offer6 = sign_message(messages.mission_offer(rev6, 6, 0.0, "demo"), gcs)
+    for v in s.vehicles:
+        v.key, v.mission_envelope, v.revision = old_keys[v.vehicle], offer5, 5
+    shown = statuses_shown(s.view)
+
+    async def until_shown(vid: int, revision: int, seconds: float) -> None:
+        for _ in range(int(seconds / 0.05)):
+            if any(st["vehicle"] == vid and st.get("revision") == revision for st in shown):
+                return
+            await asyncio.sleep(0.05)
+        raise AssertionError(f"no status of vehicle {vid} at revision {revision}: {s.view.counters}")
+
+    async with s:
+        await until_shown(1, 5, 5.0)
+        # revision 6 lists new keys and both vehicles sign with them: every reply fails revision 5's keys, and
+        # none says it flies a newer revision; the dropped replies make the feed fetch the mission again
+        for v in s.vehicles:
+            v.key, v.mission_envelope, v.revision = new_keys[v.vehicle], offer6, 6
+        s.vehicles[1].mission_envelope = offer5  # a laggard still serves revision 5
+        await until_shown(1, 6, 6.0)
+        assert s.view.mission is not None and s.view.mission.revision == 6
+        s.vehicles[0].mission_envelope = None  # now only the laggard's revision 5 is served
+        s.hub.transport("forger").queryable(K.status(1), lambda k, p: forged_status(1))  # drops: fetches again
+        fetched = s.view.counters["dropped"]
+        for _ in range(100):
+            if s.view.counters["dropped"] >= fetched + 4:  # > 2 s of rounds: at least one more fetch
+                break
+            await asyncio.sleep(0.05)
+        assert s.view.mission.revision == 6  # not taken back to the older revision the laggard serves
 
 
 @sync
