@@ -66,11 +66,13 @@ def _vehicle(p: argparse.ArgumentParser) -> None:
 
 
 def _trust(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--key", type=Path, metavar="FILE", help="the GCS's Ed25519 key (gcs.key, or just gcs.pub): fetch the mission the "
-                                            "vehicles serve, signed by it, and show only the status replies signed "
-                                            "by the vehicle they name when that mission lists vehicle keys")
-    p.add_argument("--mission", type=Path, metavar="FILE", help="check the status replies against the vehicle keys this mission file "
-                                                "lists instead (a fleet started from mission files serves none)")
+    p.add_argument("--key", type=Path, metavar="FILE",
+                   help="the GCS's Ed25519 key (gcs.key, or just gcs.pub): fetch the mission the vehicles serve, "
+                        "signed by it, and show only the status replies signed by the vehicle they name when that "
+                        "mission lists vehicle keys")
+    p.add_argument("--mission", type=Path, metavar="FILE",
+                   help="check the status replies against the vehicle keys this mission file lists instead (a fleet "
+                        "started from mission files serves none)")
 
 
 def build_parser() -> argparse.ArgumentParser:

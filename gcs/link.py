@@ -150,8 +150,9 @@ class Link:
                 poll.problems.append(f"{key}: reply dropped ({e})")
                 continue
             if keys is not None and msg.vehicle in kept:  # two genuine replies: the older one is played again
-                newer = msg.t > kept[msg.vehicle][1]
-                (old_key, old_t), new_t = ((kept[msg.vehicle], msg.t) if newer else ((key, msg.t), kept[msg.vehicle][1]))
+                first_key, first_t = kept[msg.vehicle]
+                newer = msg.t > first_t
+                old_key, old_t, new_t = (first_key, first_t, msg.t) if newer else (key, msg.t, first_t)
                 poll.problems.append(f"{old_key}: reply dropped (replayed: vehicle {msg.vehicle} signed it at "
                                      f"t={old_t:g}, and another reply at t={new_t:g})")
                 if not newer:

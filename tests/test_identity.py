@@ -284,7 +284,8 @@ def test_a_constraint_set_must_be_signed_by_the_vehicle_that_serves_it(tmp_path:
     asyncio.run(go())
 
 
-def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     keys = vehicle_keys(tmp_path)
     mission = keyed(load_mission(EXAMPLE), keys)
     path = tmp_path / "keyed.yaml"
@@ -328,6 +329,7 @@ def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path,
     (one,) = keyed_doc
     assert one["vehicle"] == 1 and one["mode"] != "FORGED" and "deadline_misses" in one["counters"], one
     assert "uav/demo/v/1/status: reply dropped (unsigned: status_reply of vehicle 1 carries no signature" in err
-    assert "uav/demo/v/2/status: reply dropped (wrong_key: status_reply of vehicle 2 is signed with vehicle 3's key" in err
+    assert "uav/demo/v/2/status: reply dropped (wrong_key: status_reply of vehicle 2 is signed with vehicle 3's " \
+           "key" in err
     assert sorted(d["vehicle"] for d in plain_doc) == [1, 2]  # identity off: every well-formed reply, as before
     assert "unverified" not in err
