@@ -143,7 +143,7 @@ class Feed:
         for vid, status in poll.statuses.items():
             self.view.on_status(vid, status)
         if self.view.mission is None:
-            if poll.statuses and not self._warned_unverified:
+            if poll.statuses and poll.signed and not self._warned_unverified:
                 self._warned_unverified = True
                 log.warning("serve.status_unverified no vehicle serves a mission signed by --key yet: the status "
                             "replies are shown unchecked against the vehicles' keys (--mission FILE checks them)")

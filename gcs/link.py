@@ -54,6 +54,7 @@ class StatusPoll:
 
     statuses: dict[int, dict[str, Any]] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    signed: bool = False  # some reply carried a signature: the fleet flies with vehicle identity
 
 
 @dataclass
@@ -144,6 +145,7 @@ class Link:
                 msg = env.message
                 if not isinstance(msg, wire.StatusReply):
                     raise PeerProtocolError(f"expected a status_reply, got {msg.TYPE}")
+                poll.signed = poll.signed or env.sig is not None
                 if keys is not None:
                     check_signed(keys, env)
             except PeerProtocolError as e:

@@ -202,7 +202,11 @@ class StatusTrust:
             self.mission = fetch.mission
 
     def warn_unverified(self) -> None:
-        """Say once on stderr that the replies are shown unchecked, when there is no trusted mission."""
+        """Say once on stderr that the replies are shown unchecked, when there is no trusted mission.
+
+        Called only when some reply was signed: a fleet without vehicle identity signs nothing, so there is
+        nothing the GCS could check and nothing to warn of.
+        """
         if self.mission is not None or self.warned:
             return
         self.warned = True
@@ -235,7 +239,7 @@ async def _poll(link: Link, config: GcsConfig, trust: StatusTrust, wait_presence
     poll = await link.statuses(config.timeout_s, peer_keys(trust.mission))
     for problem in poll.problems:
         print(f"gcs: warning: {problem}", file=sys.stderr)
-    if poll.statuses:
+    if poll.statuses and poll.signed:
         trust.warn_unverified()
     trust.stale = trust.mission is not None and newer_revision(trust.mission, poll.statuses)
     return [poll.statuses[v] for v in sorted(poll.statuses)]

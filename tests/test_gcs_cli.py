@@ -360,8 +360,10 @@ def test_of_two_genuine_replies_of_a_vehicle_the_older_is_a_replay(tmp_path, key
 
 
 def test_without_a_trusted_mission_status_says_once_that_the_replies_are_unverified(tmp_path, key, capsys):
+    ids, _ = keyed_example(tmp_path)
+
     async def go(g):
-        g.vehicle(1, key[1])
+        g.vehicle(1, key[1], key=ids[1])  # a fleet with vehicle identity: its replies are signed
         answer(g, "forger", 2, reply(2))  # shown: nothing to check it against
         plain = await g.gcs("watch", "--interval", "0.2", "--duration", "0.7")
         served_none = await g.gcs("status", "--key", str(key[0]))
@@ -374,6 +376,17 @@ def test_without_a_trusted_mission_status_says_once_that_the_replies_are_unverif
     assert "unverified, anyone on the network could answer as a vehicle: give --key" in err
     assert "no vehicle served a mission signed by --key (a fleet started from mission files serves none: give " \
            "--mission FILE)" in err
+
+
+def test_a_fleet_without_vehicle_identity_gets_no_unverified_warning(tmp_path, key, capsys):
+    """Nothing is signed, so nothing could be checked: plain ``gcs status`` prints as it always did."""
+    async def go(g):
+        g.vehicle(1, key[1])
+        return await g.gcs("status")
+
+    g, (rc, out) = on_ground(go)
+    err = capsys.readouterr().err
+    assert rc == 0 and "AUTO.MISSION" in out and "unverified" not in err, err
 
 
 def test_with_a_mission_listing_no_vehicle_keys_status_is_unchanged(tmp_path, key, capsys):
