@@ -272,11 +272,16 @@ class VehicleState:
     constraints: str  # digest of the zones added in flight to that revision ("" when none)
     # Per peer (vehicle, its last state's t, seconds we held it): the peer gets its round trip (daemon/links.py).
     echo: tuple[tuple[int, float, float], ...] = ()
+    # Flying home (recalled, low fuel): out of the patrol though the autopilot flies a mission (the path home
+    # around the zones) rather than its RTL mode.
+    home_bound: bool = False
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _set(self, "t", _time("t", self.t))
         _set(self, "echo", _echo_in(self.echo))
+        if not isinstance(self.home_bound, bool):
+            raise ValueError(f"home_bound must be a boolean, got {self.home_bound!r}")
         if self.revision is not None:
             _int("revision", self.revision)
         _digest("constraints", self.constraints)

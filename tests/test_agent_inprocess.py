@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from agentd import wire
-from agentd.autopilot import MAV_CMD_NAV_WAYPOINT, MissionItem, Telemetry
+from agentd.autopilot import MAV_CMD_NAV_WAYPOINT, AutopilotError, MissionItem, Telemetry
 from agentd.clock import FleetClock
 from agentd.daemon import catchup, inbound, view
 from agentd.daemon.agent import Agent
@@ -41,7 +41,9 @@ HOME = (30.0, 30.0)  # vehicle 1's home in the example mission
 class FakeAutopilot:
     """What the agent and its flight director use of ``agentd.autopilot.Autopilot``: records missions, reports a position."""
 
-    def __init__(self) -> None:
+    def __init__(self, position: tuple[float, float] = HOME, *, upload_fails: bool = False) -> None:
+        self.position = position
+        self.upload_fails = upload_fails
         self.link_ok = True
         self.origin = None
         self.fuel_capacity = 100.0
@@ -57,6 +59,8 @@ class FakeAutopilot:
         self._reached_cbs.append(cb)
 
     async def upload_mission(self, items) -> None:  # type: ignore[no-untyped-def]
+        if self.upload_fails:
+            raise AutopilotError("upload timed out (test)")
         self.uploads.append(list(items))
 
     async def start_mission(self, seq: int | None = None) -> None:
@@ -71,7 +75,7 @@ class FakeAutopilot:
     async def report(self) -> None:
         """Telemetry at 10 Hz: parked at home, full, with a 3D fix."""
         while True:
-            tel = Telemetry(east=HOME[0], north=HOME[1], alt=60.0, fuel=100.0, battery_pct=100.0, mode="AUTO.LOITER",
+            tel = Telemetry(east=self.position[0], north=self.position[1], alt=60.0, fuel=100.0, battery_pct=100.0, mode="AUTO.LOITER",
                             armed=True, gps_fix=3)
             for cb in self._telemetry_cbs:
                 cb(tel)
@@ -91,9 +95,10 @@ def _agent(tmp_path: Path, hub: MemoryHub, verifier: Verifier, autopilot: FakeAu
 
 
 @contextlib.asynccontextmanager
-async def _flying(tmp_path: Path, hub: MemoryHub, verifier: Verifier):  # type: ignore[no-untyped-def]
+async def _flying(tmp_path: Path, hub: MemoryHub, verifier: Verifier,  # type: ignore[no-untyped-def]
+                  autopilot: FakeAutopilot | None = None):
     """One agent running on ``hub`` with a reporting fake autopilot; stopped, and its store closed, on the way out."""
-    autopilot = FakeAutopilot()
+    autopilot = autopilot or FakeAutopilot()
     agent, store = _agent(tmp_path, hub, verifier, autopilot)
     reporting = asyncio.create_task(autopilot.report())
     running = asyncio.create_task(agent.run())  # starts at the first await inside the block
@@ -168,6 +173,43 @@ def test_one_agent_proposes_commits_uploads_answers_and_drops_garbage(tmp_path: 
             await until(lambda: agent.driver.counters["epochs"] > epochs, 3.0, what="another epoch negotiated")
             assert agent.counters["loop_restarts"] == 0 and agent.counters["belief_revision_errors"] == 0
         assert autopilot.commands[-1] == "hold"  # left the vehicle holding, as configured
+
+    asyncio.run(asyncio.wait_for(go(), 30.0))
+
+
+@pytest.mark.parametrize("upload_fails", [False, True])
+def test_a_vehicle_sent_home_flies_around_the_no_fly_zone_on_its_layer(tmp_path: Path, upload_fails: bool) -> None:
+    """Recalled beyond block-a: the way home goes around it at its own altitude, then RTL; RTL alone if no upload."""
+    from shapely.geometry import LineString, Polygon
+
+    from agentd.autopilot.items import MAV_CMD_NAV_RETURN_TO_LAUNCH
+    from agentd.geo import geo_to_enu
+
+    verifier = Verifier(load_verify_keys(generate_keypair(tmp_path / "keys")[1]), fleet="demo")
+    far = (500.0, 500.0)  # the straight line home to (30, 30) crosses block-a
+
+    async def go() -> None:
+        autopilot = FakeAutopilot(far, upload_fails=upload_fails)
+        async with _flying(tmp_path, MemoryHub(), verifier, autopilot) as (agent, _, _):
+            await until(lambda: agent.beliefs.position == far and agent.beliefs.geometry is not None, 5.0,
+                        what="the agent placed beyond the zone")
+            await agent.go_home("recalled by the GCS")
+            assert agent.status()["home_bound"]
+            await until(lambda: agent._published is not None and agent._published.home_bound, 2.0,
+                        what="a state saying it flies home")  # peers take it out of the patrol
+            mission = agent.beliefs.mission
+            if upload_fails:
+                assert autopilot.commands[-1] == "rtl"  # getting home comes first
+                return
+            items = autopilot.uploads[-1]
+            assert items[-1].command == MAV_CMD_NAV_RETURN_TO_LAUNCH and autopilot.commands[-1] == "start 0"
+            wps = [i for i in items if i.command == MAV_CMD_NAV_WAYPOINT]
+            assert {i.z for i in wps} == {mission.altitude_of(1)}  # its own layer, not the autopilot's RTL altitude
+            track = [far] + [geo_to_enu(mission.origin, i.x / 1e7, i.y / 1e7) for i in wps]
+            assert max(abs(a - b) for a, b in zip(track[-1], HOME)) < 0.5, track  # ends above home
+            zone = next(z for z in mission.no_fly_zones if z.id == "block-a")
+            assert LineString([far, HOME]).intersects(Polygon(zone.polygon))  # straight home would cross it
+            assert not LineString(track).intersects(Polygon(zone.polygon)), track
 
     asyncio.run(asyncio.wait_for(go(), 30.0))
 

@@ -52,8 +52,9 @@ def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
 
         low = wait_until(lambda: (status(fleet).get(1) or {}).get("low_fuel"), 90)
         assert low, fleet.log("agentd-1")[-3000:]
-        st1 = wait_until(lambda: (lambda s: s if s and s["mode"] in ("AUTO.RTL", "AUTO.LAND") else None)(status(fleet).get(1)), 20)
-        assert st1, status(fleet).get(1)
+        # home along the path around the zones (a mission), then the autopilot's RTL above home
+        st1 = wait_until(lambda: (lambda s: s if s and s["mode"] in ("AUTO.RTL", "AUTO.LAND") else None)(status(fleet).get(1)), 30)
+        assert st1 and st1["home_bound"], status(fleet).get(1)
         assert st1["committed"] is None, "a vehicle going home keeps no target"
         assert "vehicle.returning_home reason=low fuel" in fleet.log("agentd-1")
 
@@ -61,7 +62,7 @@ def test_low_fuel_recall_and_a_lost_vehicle(tmp_path: Path) -> None:
         r = subprocess.run([sys.executable, "-m", "gcs.cli", "--fleet", fleet.fleet, *connect, "rtl", "--vehicle", "2",
                             "--key", str(tmp_path / "keys" / "gcs.key")], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
-        st2 = wait_until(lambda: (lambda s: s if s and s["recalled"] and s["mode"] == "AUTO.RTL" else None)(status(fleet).get(2)), 20)
+        st2 = wait_until(lambda: (lambda s: s if s and s["recalled"] and s["mode"] == "AUTO.RTL" else None)(status(fleet).get(2)), 30)
         assert st2 and st2["committed"] is None
 
         before = status(fleet)[4]["counters"]["observations_published"]

@@ -5,7 +5,8 @@ from agentd.autopilot.codec import MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_ONBOARD_C
 from agentd.autopilot.command_client import Cmd, CommandResult, CommandTransaction
 from agentd.autopilot.dialects import DIALECTS, Dialect, dialect_for
 from agentd.autopilot.errors import AutopilotError, CommandError, LinkError, MissionTransferError, TransitionError
-from agentd.autopilot.items import MAV_CMD_NAV_WAYPOINT, MissionItem, itinerary_to_items, mission_difference, waypoint_seqs
+from agentd.autopilot.items import (MAV_CMD_NAV_WAYPOINT, MissionItem, home_items, itinerary_to_items, mission_difference,
+                                    waypoint_seqs)
 from agentd.autopilot.link import Endpoint, UdpLink, default_url, parse_url
 from agentd.autopilot.mission_client import MissionDownload, MissionResult, MissionUpload
 from agentd.autopilot.modes import Flavour, Intent
@@ -39,6 +40,7 @@ __all__ = [
     "companion_system_id",
     "default_url",
     "dialect_for",
+    "home_items",
     "itinerary_to_items",
     "mission_difference",
     "parse_url",

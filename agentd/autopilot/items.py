@@ -23,6 +23,7 @@ from agentd.model.mission import GeoOrigin
 Point = tuple[float, float]
 
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_FRAME_MISSION = 2
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
@@ -159,6 +160,23 @@ def itinerary_to_items(
                 z=float(altitude_m),
             )
         )
+    return items
+
+
+def home_items(path: Sequence[Point], *, origin: GeoOrigin, altitude_m: float,
+               speed_mps: float | None = None) -> list[MissionItem]:
+    """A mission home along ``path`` (from the vehicle, around the zones, to its home), then RETURN_TO_LAUNCH.
+
+    The waypoints keep the vehicle on its own altitude layer and off the
+    no-fly zones; the closing MAV_CMD_NAV_RETURN_TO_LAUNCH, flown from above
+    home, hands the descent and landing to the autopilot's own RTL (its RTL
+    mode alone flies a straight line home, through whatever zone lies across).
+    """
+    if len(path) < 2:
+        raise ValueError(f"a path home needs the start and home, got {len(path)} point(s)")
+    items = itinerary_to_items([(p, 0.0) for p in path[1:]], origin=origin, altitude_m=altitude_m, speed_mps=speed_mps)
+    items.append(MissionItem(seq=len(items), frame=MAV_FRAME_MISSION, command=MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                             param1=0.0, param2=0.0, param3=0.0, param4=0.0))
     return items
 
 

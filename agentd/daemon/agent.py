@@ -55,6 +55,11 @@ log = logging.getLogger("agentd.agent")
 
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
 LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a peer flying these is leaving the patrol
+
+
+def _leaving(state: wire.VehicleState | None) -> bool:
+    """A peer's last state says it is leaving the patrol: its autopilot returns or lands, or it flies home."""
+    return state is not None and (state.home_bound or state.mode.upper() in LEAVING_MODES)
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, acceleration, turn (patrol schedule)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
@@ -191,7 +196,7 @@ class Agent(Inbound, Catchup):
         self.flight.cancel()
         if self.autopilot.link_ok:
             if self.config.on_exit == "rtl":
-                await self.flight.return_home()
+                await self._return_home()
             else:
                 await self.flight.hold()
         await self._save_state()
@@ -271,7 +276,8 @@ class Agent(Inbound, Catchup):
                                     intention=self.scheduler.active, committed=self._committed_id(it),
                                     epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
-                                    constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()))
+                                    constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()),
+                                    home_bound=self.flight.home_bound)
             await self.transport.publish(self.keys.state(self.vid), self.encode(msg))
             self._published = msg
 
@@ -464,8 +470,7 @@ class Agent(Inbound, Catchup):
         ``grace`` (mission s): also those present until that long ago (the plan's members; see ``member_grace_s``).
         """
         b = self.beliefs
-        return frozenset(v for v in b.alive_peers(self.clock.now(), grace=grace)
-                         if b.peers[v].state is None or b.peers[v].state.mode.upper() not in LEAVING_MODES)
+        return frozenset(v for v in b.alive_peers(self.clock.now(), grace=grace) if not _leaving(b.peers[v].state))
 
     def plan_members(self) -> frozenset[int]:
         """The peers the patrol plan is for: patrolling, or out of sight for less than ``member_grace_s`` (wall)."""
@@ -488,7 +493,7 @@ class Agent(Inbound, Catchup):
             if vid in present or vid == self.vid or st is None:
                 continue
             endurance = st.fuel / (burn * v0) if burn > 0 else SILENT_NO_FUEL_S
-            if st.mode.upper() in LEAVING_MODES or now - st.t > endurance:
+            if _leaving(st) or now - st.t > endurance:
                 out.add(vid)
         return frozenset(out)
 
@@ -562,7 +567,15 @@ class Agent(Inbound, Catchup):
     async def go_home(self, why: str) -> None:
         log.warning("vehicle.returning_home reason=%s", why)
         self._set_itinerary(self.empty_itinerary())
-        await self.flight.return_home()
+        await self._return_home()
+
+    async def _return_home(self) -> None:
+        """Home around the no-fly zones (the mission's, and those added in flight) when the way is known."""
+        b = self.beliefs
+        path = None
+        if b.geometry is not None and b.position is not None and b.mission is not None:
+            path = safe_path(b.geometry, b.position, b.mission.home(self.vid))
+        await self.flight.return_home(path, b.mission.origin if b.mission is not None else None)
 
     def _observed(self, target: str, t: float) -> None:
         """Our own observation completed: believe it, persist it, tell the fleet, free the commitment."""
@@ -629,6 +642,7 @@ class Agent(Inbound, Catchup):
             "failures": sorted(b.failures),
             "link_ok": self.autopilot.link_ok,
             "recalled": b.recalled,
+            "home_bound": self.flight.home_bound,
             "low_fuel": b.low_fuel,
             "counters": self.all_counters(),
             "timing": self.monitor.snapshot(),

@@ -17,7 +17,7 @@ import logging
 from dataclasses import dataclass
 from typing import Callable
 
-from agentd.autopilot import Autopilot, AutopilotError, MissionItem, itinerary_to_items, waypoint_seqs
+from agentd.autopilot import Autopilot, AutopilotError, MissionItem, home_items, itinerary_to_items, waypoint_seqs
 from agentd.clock import FleetClock
 from agentd.errors import UnreachableError
 from agentd.model.mission import Point
@@ -100,11 +100,30 @@ class FlightDirector:
         except AutopilotError as e:
             log.warning("command.hold_failed error=%s", e)
 
-    async def return_home(self) -> None:
-        """RTL: release the leg and fly home."""
+    async def return_home(self, path: tuple[Point, ...] | None = None, origin=None) -> None:  # type: ignore[no-untyped-def]
+        """Fly home: along ``path`` (around the zones, on this vehicle's layer) then RTL; RTL alone without one.
+
+        The autopilot's RTL flies straight home at its own RTL altitude, across
+        any no-fly zone in the way and at the same altitude as every other
+        vehicle coming home; so with a path the vehicle flies a mission of its
+        waypoints ending in RETURN_TO_LAUNCH. If that upload fails (the link is
+        poor) it is sent home by RTL all the same: getting home comes first.
+        """
         if self.home_bound:
             return
         self.leg = None
+        if path is not None and origin is not None and len(path) >= 2:
+            items = home_items(path, origin=origin, altitude_m=self.altitude_m, speed_mps=self.speed_mps)
+            try:
+                await self.autopilot.upload_mission(items)
+                await self.autopilot.start_mission(0)
+                self.home_bound = True
+                self.counters["uploads"] += 1
+                log.info("mission.home_uploaded waypoints=%d (around the zones, then RTL)", len(path) - 1)
+                return
+            except AutopilotError as e:
+                self.counters["upload_failures"] += 1
+                log.warning("mission.home_upload_failed error=%s (RTL straight home instead)", e)
         try:
             await self.autopilot.return_to_launch()
             self.home_bound = True
