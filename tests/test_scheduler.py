@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import time
 
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from agentd.daemon.perceptions import Event, EventKind
 from agentd.daemon.scheduler import Reaction, Scheduler
 from agentd.timing import TimingMonitor, default_network
+from agentd.timing.schedstat import PATH, Sample
 
 
 class Scripted:
@@ -118,3 +120,68 @@ def test_reaction_time_counts_from_the_perception_arrival() -> None:
 
     asyncio.run(main())
     assert sched.counters["deadline_misses"] == 1 and monitor.misses == 1
+
+
+class FakeSchedstat:
+    """The loop thread's cumulative figures: each sample inside an intention run adds ``wait_per_run`` of waiting."""
+
+    def __init__(self, wait_per_run: float, known: bool = True) -> None:
+        self.wait_per_run, self.known = wait_per_run, known
+        self.samples = 0
+
+    def __call__(self) -> Sample:
+        self.samples += 1
+        runs_ended = self.samples // 2  # sampled before and after each run
+        return Sample(cpu_s=0.001 * self.samples, wait_s=self.wait_per_run * runs_ended, known=self.known)
+
+
+class Blocking(Scripted):
+    """Holds the loop for ``seconds`` (compute, not an await): the budget's timeout cannot cut it."""
+
+    async def run(self, reaction: Reaction, deadline: float) -> str:
+        self.runs += 1
+        time.sleep(self.seconds)
+        return self.outcome
+
+
+def make_with(cpu: FakeSchedstat, reactive_s: float):
+    net = default_network(deadline=0.5, br_time=0.02, safe_path=0.02, broker=0.02, planning=0.1, tick_s=0.01)
+    intentions = {"Reactive": Blocking("Reactive", reactive_s, "go_home"),  # Reactive only: one run per reaction
+                  "SafePath": Scripted("SafePath", 0.0, "found"), "Planning": Scripted("Planning", 0.0, "done"),
+                  "Broker": Scripted("Broker", 0.0, "valid")}
+    monitor = TimingMonitor(net)
+    return Scheduler(net, intentions, monitor, cpu=cpu), monitor
+
+
+def test_the_scheduler_passes_the_run_queue_wait_and_a_preempted_run_is_not_a_violation() -> None:
+    # Reactive takes 0.06 s of wall time over its 0.02 s budget; the host kept it off the CPU for 0.055 s of it
+    cpu = FakeSchedstat(wait_per_run=0.055)
+    sched, monitor = make_with(cpu, reactive_s=0.06)
+    asyncio.run(sched.react(event()))
+    assert cpu.samples == 2  # once before the run, once after
+    snap = monitor.snapshot()
+    assert snap["host_preempted"] == 1 and snap["violations"] == 0
+    reactive = snap["intentions"]["Reactive"]
+    assert reactive["wait"]["max_s"] == pytest.approx(0.055) and reactive["cpu"]["max_s"] == pytest.approx(0.001)
+
+
+def test_an_overrun_the_wait_does_not_explain_stays_a_violation() -> None:
+    sched, monitor = make_with(FakeSchedstat(wait_per_run=0.01), reactive_s=0.06)  # 0.05 s on our side
+    asyncio.run(sched.react(event()))
+    assert monitor.violations == 1 and monitor.host_preempted == 0
+
+
+def test_without_schedstat_the_wait_is_unknown_and_wall_time_decides() -> None:
+    sched, monitor = make_with(FakeSchedstat(wait_per_run=0.055, known=False), reactive_s=0.06)
+    asyncio.run(sched.react(event()))
+    assert monitor.violations == 1 and monitor.host_preempted == 0
+    assert monitor.snapshot()["intentions"]["Reactive"]["wait_unknown"] == 1
+
+
+@pytest.mark.skipif(not os.path.exists(PATH), reason="no /proc/thread-self/schedstat here")
+def test_by_default_the_scheduler_samples_the_loop_threads_schedstat() -> None:
+    sched, _, monitor = make(planning_s=0.0)
+    asyncio.run(sched.react(event()))
+    snap = monitor.snapshot()["intentions"]
+    assert all(snap[n]["wait"]["count"] == 1 and snap[n]["wait_unknown"] == 0 for n in ("Reactive", "Planning", "Broker"))
+    assert snap["Reactive"]["cpu"]["count"] == 1

@@ -609,6 +609,9 @@ class Agent(Inbound, Catchup):
         out.update(self.driver.counters)
         out.update({f"flight_{k}": v for k, v in self.flight.counters.items()})
         out.update(self.scheduler.counters)
+        # runs over their budget: the daemon's own overruns, and the ones only the host's run queue explains
+        out["assumption_violated"] = self.monitor.violations
+        out["host_preempted"] = self.monitor.host_preempted
         out["stale_plans"] = getattr(self.negotiator, "stale_plans", 0)
         for name in ("rejoin_waits", "disagreements", "disagreement_replans", "released"):
             out[name] = getattr(self.negotiator, name, 0)

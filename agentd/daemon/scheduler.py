@@ -10,6 +10,11 @@ partial result (``Intention.cut``), the cut is counted, and the walk goes on.
 Measured durations and the reaction time feed the ``TimingMonitor``; a reaction
 slower than the deadline is counted and logged as a miss. Reactions run one at
 a time (the model's single token): a new stimulus waits for the running one.
+
+Each run is measured in wall time, and the loop thread's scheduler statistics
+are sampled around it (``agentd.timing.schedstat``: CPU time and time spent
+runnable on the host's run queue). The monitor gets both: a run over its budget
+only by the time the host did not run us is pre-emption, not an overrun.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any, Callable, Protocol
 from agentd.daemon.perceptions import Event
 from agentd.timing import COMPLETED, TimingMonitor
 from agentd.timing.network import Guard, IntentionNetwork
+from agentd.timing.schedstat import THREAD, Sample
 
 log = logging.getLogger("agentd.scheduler")
 
@@ -52,7 +58,7 @@ class Scheduler:
     """Runs reactions through the routing table under declared budgets."""
 
     def __init__(self, network: IntentionNetwork, intentions: dict[str, Intention], monitor: TimingMonitor,
-                 *, time: Callable[[], float] | None = None) -> None:
+                 *, time: Callable[[], float] | None = None, cpu: Callable[[], Sample] = THREAD.sample) -> None:
         missing = [n for n in network.names if n not in intentions]
         if missing:
             raise ValueError(f"no implementation for intentions {missing}")
@@ -60,6 +66,7 @@ class Scheduler:
         self.intentions = intentions
         self.monitor = monitor
         self._time = time
+        self._cpu = cpu  # the calling (loop) thread's cumulative CPU and run-queue time
         self._lock = asyncio.Lock()
         self.counters = {"reactions": 0, "cuts": 0, "deadline_misses": 0, "intention_failures": 0}
         self.active: str = "idle"
@@ -88,6 +95,7 @@ class Scheduler:
         replans = 0
         while True:
             intention = self.intentions[name]
+            before = self._cpu()
             started = self.now()
             deadline = started + net.budget_s(name)
             self.active = name
@@ -104,7 +112,11 @@ class Scheduler:
                 outcome = intention.cut(reaction)
             finally:
                 self.active = "idle"
-            self.monitor.record(name, self.now() - started)
+            elapsed = self.now() - started
+            after = self._cpu()
+            known = before.known and after.known
+            self.monitor.record(name, elapsed, waited_s=max(0.0, after.wait_s - before.wait_s) if known else None,
+                                cpu_s=max(0.0, after.cpu_s - before.cpu_s))
             reaction.path.append((name, outcome))
             handoff = net.route(name, outcome, replans_used=replans)
             if handoff.guard is Guard.REPLAN_LEFT:
