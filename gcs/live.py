@@ -30,7 +30,8 @@ LOST_AFTER_S = 1.5  # wall seconds without a state: agentd publishes one every 0
 TRAIL_POINTS = 20  # positions kept per vehicle for its trail (a state every 0.5 s)
 TRAIL_MIN_STEP_M = 2.0  # a new trail point only after the vehicle moved this far
 MAX_VEHICLES = 255  # MAVLink system ids
-COUNTERS = ("deadline_misses", "rounds_timed_out", "rejected_gcs", "dropped_messages", "loop_restarts")
+COUNTERS = ("deadline_misses", "assumption_violated", "host_preempted", "rounds_timed_out", "rejected_gcs",
+            "dropped_messages", "loop_restarts")
 MAX_COUNTERS = 96  # per vehicle in a frame: agentd has about 60
 
 

@@ -2,8 +2,8 @@
 
 The status dict is what ``agentd`` answers on ``uav/<fleet>/v/<id>/status``:
 vehicle, t, mission, revision, position, alt, fuel, mode, active_intention,
-epoch, committed, itinerary, counters {deadline_misses, dropped_messages,
-rounds_timed_out, incomplete, ...}, peers_alive, links {peer: {delay_ms_p99,
+epoch, committed, itinerary, counters {deadline_misses, assumption_violated,
+host_preempted, dropped_messages, rounds_timed_out, incomplete, ...}, peers_alive, links {peer: {delay_ms_p99,
 rtt_ms_p50, ...}}, stalled, failures, link_ok, recalled, low_fuel, ...
 Nothing here trusts a field to exist or to have the expected type.
 """
@@ -92,6 +92,8 @@ COLUMNS: tuple[tuple[str, Callable[[Status], str]], ...] = (
     ("POSITION", _position),
     ("EPOCH", lambda s: _int(s.get("epoch"))),
     ("DL-MISSES", _counter("deadline_misses")),
+    ("VIOL", _counter("assumption_violated")),  # intention runs over budget even with a CPU: the model broke
+    ("PREEMPT", _counter("host_preempted")),  # runs over budget only by the host's run-queue wait
     ("DROPPED", _counter("dropped_messages")),
     ("RND-TIMEOUTS", _counter("rounds_timed_out")),
     ("INCOMPLETE", _counter("incomplete")),

@@ -79,7 +79,8 @@ class FakeVehicle:
                 "position": [10.0 * self.vehicle, 5.0], "alt": 60.0, "fuel": 99.5, "mode": "AUTO.MISSION",
                 "active_intention": "planning", "epoch": 7, "committed": "gate", "itinerary": [["gate", 12.0]],
                 "link_ok": True, "recalled": False, "low_fuel": False, "failures": [], "constraints": ["crane", "fence"],
-                "counters": {"deadline_misses": 1, "dropped_messages": 2, "rounds_timed_out": 3, **counters}}
+                "counters": {"deadline_misses": 1, "assumption_violated": 0, "host_preempted": 4, "dropped_messages": 2,
+                             "rounds_timed_out": 3, **counters}}
 
     def _on_status(self, key: str, payload: bytes | None) -> bytes:
         reply = wire.StatusReply(vehicle=self.vehicle, t=self.t, status=self.status())

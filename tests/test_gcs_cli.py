@@ -217,10 +217,10 @@ def test_status_prints_the_table_and_survives_missing_fields_and_garbage(key, ca
     assert lines[0] == "fleet demo: 2 vehicles; mission fake rev 9 ×1, no mission ×1"
     header = lines[1].split()
     assert header == ["VEHICLE", "MODE", "INTENTION", "COMMITTED", "FUEL", "POSITION", "EPOCH", "DL-MISSES",
-                      "DROPPED", "RND-TIMEOUTS", "INCOMPLETE", "LINK", "RTT", "ZONES", "FLAGS"]
-    assert lines[2].split() == ["1", "AUTO.MISSION", "planning", "gate", "99.5", "10,5", "@60m", "7", "1", "2", "3",
-                                "-", "-", "-", "crane,fence", "-"]
-    assert lines[3].split() == ["2"] + ["-"] * 14
+                      "VIOL", "PREEMPT", "DROPPED", "RND-TIMEOUTS", "INCOMPLETE", "LINK", "RTT", "ZONES", "FLAGS"]
+    assert lines[2].split() == ["1", "AUTO.MISSION", "planning", "gate", "99.5", "10,5", "@60m", "7", "1", "0", "4",
+                                "2", "3", "-", "-", "-", "crane,fence", "-"]
+    assert lines[3].split() == ["2"] + ["-"] * 16
     assert "uav/demo/v/7/status: reply dropped" in capsys.readouterr().err
 
 
