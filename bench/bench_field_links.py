@@ -6,7 +6,9 @@ network namespace on a bridge, ``sitl/fleet/netns.py``) flying the example missi
 of wall time after a warm-up. Reported per condition, from the daemons' own
 records: observations per wall minute (and per vehicle-minute), epochs that
 ended incomplete, DSA rounds timed out, ``timing.assumption_violated`` log
-lines; and the ratio of the observation rate to the clean 4-vehicle run
+lines (runs over budget even with a CPU) and ``host_preempted`` runs (over budget
+only by the time the host kept the daemon off a CPU, from the daemons' status);
+and the ratio of the observation rate to the clean 4-vehicle run
 measured first in the same invocation (per vehicle for fleet sizes).
 
 Run (as root: namespaces and iptables):
@@ -123,7 +125,7 @@ def violations_by_intention(work: Path) -> dict[str, int]:
 
 def table(results: dict[str, dict[str, Any]]) -> str:
     head = (f"{'condition':<16} {'N':>3} {'delay':>6} {'loss':>5} {'obs/min':>8} {'/veh-min':>8} {'ratio':>6} "
-            f"{'incompl%':>8} {'timedout%':>9} {'viol':>5}")
+            f"{'incompl%':>8} {'timedout%':>9} {'viol':>5} {'preempt':>7}")
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         ratio = r.get("ratio")
@@ -131,7 +133,8 @@ def table(results: dict[str, dict[str, Any]]) -> str:
                      f"{r['obs_per_min']:>8.1f} {r['obs_per_vehicle_min']:>8.2f} "
                      f"{'-' if ratio is None else f'{ratio:.2f}':>6} "
                      f"{'-' if r['incomplete_pct'] is None else r['incomplete_pct']:>8} "
-                     f"{'-' if r['timed_out_pct'] is None else r['timed_out_pct']:>9} {r['assumption_violated']:>5}")
+                     f"{'-' if r['timed_out_pct'] is None else r['timed_out_pct']:>9} {r['assumption_violated']:>5} "
+                     f"{r.get('host_preempted', '-'):>7}")
     return "\n".join(lines)
 
 
@@ -193,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
         if r.get("violations_by_intention"):
             print(f"  {name}: timing.assumption_violated by intention (whole run, start-up included): "
                   f"{r['violations_by_intention']}")
+        if r.get("host_preempted_by_intention"):
+            print(f"  {name}: host_preempted by intention (the window): {r['host_preempted_by_intention']}")
     print(f"ratio: obs/min over the clean run of this invocation (per vehicle for other fleet sizes); wrote {OUT}")
     return 0
 

@@ -20,7 +20,7 @@ from sitl.fleet.launcher import Fleet, query_status
 
 COMMIT = re.compile(r"commitment\.(start|end) target=(\S+) t=([0-9.]+)")
 VIOLATION = "timing.assumption_violated"
-COUNTERS = ("epochs", "rounds", "rounds_timed_out", "incomplete")
+COUNTERS = ("epochs", "rounds", "rounds_timed_out", "incomplete", "host_preempted")
 
 
 def own_observations(fleet: Fleet) -> list[tuple[int, str, float]]:
@@ -102,6 +102,7 @@ class Snapshot:
     t: float
     counters: dict[int, dict[str, int]] = field(default_factory=dict)
     violations: dict[int, int] = field(default_factory=dict)
+    preempted: dict[int, dict[str, int]] = field(default_factory=dict)  # host_preempted per intention (status)
 
     @classmethod
     def take(cls, fleet: Fleet) -> "Snapshot":
@@ -111,6 +112,9 @@ class Snapshot:
             counters = st.get(vid, {}).get("counters", {})
             snap.counters[vid] = {k: int(counters.get(k, 0)) for k in COUNTERS}
             snap.violations[vid] = fleet.log(f"agentd-{vid}").count(VIOLATION)
+            intentions = st.get(vid, {}).get("timing", {}).get("intentions", {})
+            snap.preempted[vid] = {name: int(t.get("host_preempted", 0)) for name, t in intentions.items()
+                                   if isinstance(t, dict)}
         return snap
 
 
@@ -144,7 +148,18 @@ class Window:
             "timed_out_pct": round(100.0 * self.total("rounds_timed_out") / rounds, 1) if rounds else None,
             "assumption_violated": sum(self.end.violations[v] - self.start.violations.get(v, 0)
                                        for v in self.end.violations),
+            # over budget only by the host's run-queue wait (counted by the daemons; their warnings are rate-limited)
+            "host_preempted": self.total("host_preempted"),
+            "host_preempted_by_intention": self.preempted_by_intention(),
         }
+
+    def preempted_by_intention(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for v, end in self.end.preempted.items():
+            start = self.start.preempted.get(v, {})
+            for name, n in end.items():
+                out[name] = out.get(name, 0) + max(0, n - start.get(name, 0))
+        return {k: n for k, n in sorted(out.items()) if n}
 
 
 def measure(fleet: Fleet, seconds: float, *, progress: Callable[[str], None] | None = None,
