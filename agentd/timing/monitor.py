@@ -78,6 +78,10 @@ def _measured(what: str, seconds: float) -> float:
     return float(seconds)
 
 
+def _maybe(seconds: float | None) -> str:
+    return "unknown" if seconds is None else f"{seconds:.6f}"
+
+
 @dataclass
 class IntentionTiming:
     """One intention's runs: wall durations against the budget, run-queue waits, CPU time, and the verdicts."""
@@ -139,26 +143,27 @@ class TimingMonitor:
             return True
         if waited is not None and seconds - waited <= budget:
             run.host_preempted += 1
-            self._log_preempted(run, name, seconds, waited, budget)
+            self._log_preempted(run, name, seconds, waited, budget, cpu)
             return True
         run.wall.over += 1
-        self.log.warning("timing.assumption_violated intention=%s measured_s=%.6f budget_s=%.6f waited_s=%s",
-                         name, seconds, budget, "unknown" if waited is None else f"{waited:.6f}",
+        self.log.warning("timing.assumption_violated intention=%s measured_s=%.6f budget_s=%.6f waited_s=%s cpu_s=%s",
+                         name, seconds, budget, _maybe(waited), _maybe(cpu),
                          extra={"event": "timing.assumption_violated", "intention": name,
-                                "measured_s": seconds, "waited_s": waited, "budget_s": budget})
+                                "measured_s": seconds, "waited_s": waited, "budget_s": budget, "cpu_s": cpu})
         return False
 
-    def _log_preempted(self, run: IntentionTiming, name: str, seconds: float, waited: float, budget: float) -> None:
+    def _log_preempted(self, run: IntentionTiming, name: str, seconds: float, waited: float, budget: float,
+                       cpu: float | None) -> None:
         now = self.clock()
         if run.last_logged is not None and now - run.last_logged < self.preempted_log_interval_s:
             run.suppressed += 1
             return
         suppressed, run.suppressed, run.last_logged = run.suppressed, 0, now
         self.log.warning("timing.host_preempted intention=%s measured_s=%.6f waited_s=%.6f budget_s=%.6f "
-                         "total=%d not_logged_since_last=%d",
-                         name, seconds, waited, budget, run.host_preempted, suppressed,
+                         "cpu_s=%s total=%d not_logged_since_last=%d",
+                         name, seconds, waited, budget, _maybe(cpu), run.host_preempted, suppressed,
                          extra={"event": "timing.host_preempted", "intention": name, "measured_s": seconds,
-                                "waited_s": waited, "budget_s": budget, "total": run.host_preempted,
+                                "waited_s": waited, "budget_s": budget, "cpu_s": cpu, "total": run.host_preempted,
                                 "suppressed": suppressed})
 
     def record_reaction(self, seconds: float) -> bool:
