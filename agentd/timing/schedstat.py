@@ -11,10 +11,11 @@ second number around a run is the time the host pre-empted it.
 
 ``/proc/thread-self`` names the thread that *opens* it, so :class:`ThreadSchedstat`
 opens one descriptor per thread, on the thread's first read, and re-reads it with
-``os.pread`` (no open, no path lookup: about 3 µs with the parse here). Where the
-file is missing (another OS, a container hiding it) or unreadable, a sample says
-``known=False``: the wait is taken as 0 (every overrun counts as the daemon's
-own) and the CPU time comes from ``time.thread_time``. Nothing here raises.
+``os.pread`` (no open, no path lookup: 3-6 µs a sample with the parse, on the
+2-core development machine under load). Where the file is missing (another OS,
+a container hiding it) or unreadable, a sample says ``known=False``: the wait is
+taken as 0 (every overrun counts as the daemon's own) and the CPU time comes
+from ``time.thread_time``. Nothing here raises.
 """
 
 from __future__ import annotations
