@@ -185,3 +185,30 @@ def test_by_default_the_scheduler_samples_the_loop_threads_schedstat() -> None:
     snap = monitor.snapshot()["intentions"]
     assert all(snap[n]["wait"]["count"] == 1 and snap[n]["wait_unknown"] == 0 for n in ("Reactive", "Planning", "Broker"))
     assert snap["Reactive"]["cpu"]["count"] == 1
+
+
+def test_the_schedstat_window_lies_inside_the_wall_time_window() -> None:
+    # pre-empted between a clock read and a sample, the wait would count time the run's wall time does not hold:
+    # the samples come after the start and before the end, so the wait can only be short of the run, never over it
+    calls: list[str] = []
+
+    def clock() -> float:
+        calls.append("clock")
+        return time.monotonic()
+
+    def cpu() -> Sample:
+        calls.append("cpu")
+        return Sample(cpu_s=0.0, wait_s=0.0, known=True)
+
+    net = default_network(deadline=0.5, br_time=0.02, safe_path=0.02, broker=0.02, planning=0.1, tick_s=0.01)
+    intentions = {"Reactive": Scripted("Reactive", 0.0, "go_home"), "SafePath": Scripted("SafePath", 0.0, "found"),
+                  "Planning": Scripted("Planning", 0.0, "done"), "Broker": Scripted("Broker", 0.0, "valid")}
+    sched = Scheduler(net, intentions, TimingMonitor(net), time=clock, cpu=cpu)
+
+    async def main() -> None:
+        await sched._walk(Reaction(event=event(), started=0.0), None)  # one run (Reactive -> completed)
+
+    asyncio.run(main())
+    samples = [i for i, c in enumerate(calls) if c == "cpu"]
+    assert len(samples) == 2
+    assert "clock" in calls[:samples[0]] and "clock" in calls[samples[1] + 1:], calls

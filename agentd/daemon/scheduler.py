@@ -95,8 +95,8 @@ class Scheduler:
         replans = 0
         while True:
             intention = self.intentions[name]
-            before = self._cpu()
             started = self.now()
+            before = self._cpu()  # inside the wall-time window: a wait is never counted that the run did not have
             deadline = started + net.budget_s(name)
             self.active = name
             try:
@@ -112,8 +112,8 @@ class Scheduler:
                 outcome = intention.cut(reaction)
             finally:
                 self.active = "idle"
-            elapsed = self.now() - started
             after = self._cpu()
+            elapsed = self.now() - started
             known = before.known and after.known
             self.monitor.record(name, elapsed, waited_s=max(0.0, after.wait_s - before.wait_s) if known else None,
                                 cpu_s=max(0.0, after.cpu_s - before.cpu_s))
