@@ -6,7 +6,7 @@ import math
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from agentd.model.eci import EventModel, UtilityModel
 from agentd.model.rates import LinearRows, RateProfile
@@ -97,13 +97,17 @@ def test_constant_cost_gain_is_exact_to_1e12_relative(m: EventModel, q: tuple[in
 
 @settings(max_examples=60, deadline=None)
 @given(piecewise_models(linear=True), questions(), betas)
+@example(EventModel(starts=(0, 1), p=(0.0, 0.03125), linear=True, c=1.0), (0, 19, 74), 0.9999999999999999)
 def test_linear_cost_gain_matches_exact_arithmetic(m: EventModel, q: tuple[int, int, int], beta: float) -> None:
     # with-minus-without sums of utilities <= 1, as the stationary table does: the error is bounded
-    # by the float noise of the sums (a few ulps per summed step), not relative to a tiny difference
+    # by the float noise of the sums, not relative to a tiny difference. Each of the n summed steps
+    # rounds a running sum of up to n utilities (an ulp of up to n x EPS), so two sums err by at most
+    # about n^2 x EPS (4 x EPS x n, "a few ulps per step", failed at n = 76 by 3%: 7.0e-14 for 6.8e-14)
     last, obs, end = q
     got = UtilityModel((m,), beta).gain(0, last, obs, end)
     want = exact_gain(m, beta, last, obs, end)
-    assert abs(Decimal(got) - want) <= Decimal(1e-12) * abs(want) + Decimal(4 * EPS * (end - last + 2))
+    n = end - last + 2
+    assert abs(Decimal(got) - want) <= Decimal(1e-12) * abs(want) + Decimal(EPS * n * n)
 
 
 @settings(max_examples=200, deadline=None)
