@@ -17,7 +17,9 @@ deterministically; the daemon also cuts it at its deadline.
 Speed (the search is the cost of a batch run and of the daemon's Planning
 step): a node looks only at the targets it can still reach inside the window,
 a prefix of its row ordered by leg time (``Problem.reach_order``) found by
-bisection; a child waits in the queue as a plain tuple and becomes a node only
+bisection, or, when that prefix is not much shorter than the candidate list
+(a 20-target mission, a request with few candidates), walks the candidates
+and tests each; a child waits in the queue as a plain tuple and becomes a node only
 when it is expanded or yielded; its gain is ``UtilityModel.gain``'s cached
 sums evaluated inline (``UtilityModel.window_sums``); ``best_plan`` builds
 only the last ``Itinerary``. The children, their numbering and every float
@@ -35,6 +37,12 @@ from agentd.errors import PlanningError
 from agentd.model.mission import Rank
 from agentd.model.problem import Problem, reach_order
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+
+# A node intersects the reachable prefix of its row with the candidates (and sorts it) only when
+# the prefix is at least this much shorter than the candidate list; otherwise it walks the
+# candidates and tests each. The set operation and the sort cost about as much as testing a
+# dozen or so candidates (bench/bench_planner.py's missions: 16 against 0 saves a further 6-7%).
+_PREFIX_MARGIN = 16
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,7 +135,8 @@ class _Search:
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
-        home_m, start_time, allowed = self.home_m, self.start_time, frozenset(self.candidates)
+        home_m, start_time, candidates = self.home_m, self.start_time, self.candidates
+        allowed, n_candidates = frozenset(candidates), len(candidates)
         first_m, first_steps, first_x = self.first
         first_order, first_order_steps = self.first_order
         leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
@@ -158,15 +167,20 @@ class _Search:
             else:
                 row_m, row_steps, row_x = first_m, first_steps, first_x
                 order, order_steps = first_order, first_order_steps
-            # Only the targets the node can still reach inside the window (time + steps + t_obs
-            # <= window_end): a prefix of its row ordered by leg time, found by bisection, instead of
-            # testing every candidate; visited in index order, the order the children are numbered in.
-            reachable = order[:bisect_right(order_steps, window_end - t_obs - time)]
+            # A child must complete inside the window: steps <= reach (time + steps + t_obs <=
+            # window_end). The targets within reach are a prefix of the row ordered by leg time,
+            # found by bisection; the node walks whichever is shorter, that prefix intersected
+            # with the candidates (many targets, few in reach) or the candidates themselves (few
+            # candidates), in index order either way: the order the children are numbered in.
+            reach = window_end - t_obs - time
+            within = bisect_right(order_steps, reach)
             mask = node.mask
-            for k in sorted(allowed.intersection(reachable)):
-                if mask >> k & 1:
+            short = within + _PREFIX_MARGIN < n_candidates
+            for k in (sorted(allowed.intersection(order[:within])) if short else candidates):
+                steps = row_steps[k]
+                if steps > reach or mask >> k & 1:
                     continue
-                done = time + row_steps[k] + t_obs
+                done = time + steps + t_obs
                 fuel_left = fuel - burn * row_m[k]
                 if fuel_on and fuel_left - burn * home_m[k] < f_min:
                     continue
@@ -183,7 +197,7 @@ class _Search:
                 rate = score / (done - start_time + 1)
                 if (rate if by_rate else score) > best_merit:
                     best_merit = rate if by_rate else score
-                    arrive = time + row_steps[k]
+                    arrive = time + steps
                     yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, node.mask | (1 << k),
                                 arrive, node)
                 counter += 1
