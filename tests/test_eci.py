@@ -58,6 +58,25 @@ def test_window_sums_give_gain_exactly_where_they_are_offered() -> None:
     assert fresh.window_sums(0, 0, 60) is None  # nothing cached yet: gain must be asked
 
 
+def test_targets_with_one_model_share_its_tables_and_get_the_same_gains() -> None:
+    # the tables are shared between equal models: growing one target's must not change another's floats
+    lin_pieces = EventModel(starts=(0, 40), p=(1e-4, 1e-3), linear=True, c=2.0)
+    models = (CONST, LINEAR, lin_pieces, EventModel(starts=(0,), p=(1e-4,), linear=False, c=1.0), LINEAR, lin_pieces)
+    shared = UtilityModel(models, beta=0.8)
+    assert shared._tables[0] is shared._tables[3] and shared._tables[1] is shared._tables[4]
+    assert shared._pieces[2] is shared._pieces[5] and shared._tables[0] is not shared._tables[1]
+    asks = [(0, 7, 60), (3, 300, 900), (0, 60, 60), (41, 45, 100), (10, 11, 40), (5, 900, 2000), (30, 50, 200)]
+    for k, twin in [(0, 3), (1, 4), (2, 5)]:
+        alone = UtilityModel((models[k],), beta=0.8)  # a table of its own, grown by these asks only
+        for last, obs, end in asks:
+            shared.gain(twin, last, obs + 3, end + 500)  # the twin grows the shared table first, further
+            assert shared.gain(k, last, obs, end) == alone.gain(0, last, obs, end)
+            mine, own = shared.window_sums(k, last, end), alone.window_sums(0, last, end)
+            if mine is not None and own is not None:  # the tables may be grown to different lengths
+                n = min(len(mine[0]), len(own[0]))
+                assert mine[1] == own[1] and mine[0][:n] == own[0][:n]
+
+
 def test_gain_rewards_neglected_targets_and_is_zero_outside_the_window() -> None:
     um = UtilityModel((CONST,), beta=0.8)
     assert um.gain(0, 0, 30, 60) > um.gain(0, 25, 30, 60) > 0

@@ -109,9 +109,16 @@ class UtilityModel:
             raise ValueError(f"beta must be in (0, 1], got {beta}")
         self.models = models
         self.beta = beta
-        self._tables = tuple(GapTable(model=m, beta=beta) if m.stationary else None for m in models)
+        # Targets with equal event models share one table (its sums depend on the model alone,
+        # whoever grows it and in whatever order): a mission has a handful of distinct models (the
+        # paper's 20 targets one, the 16 x 200 mission eight), so the planner's lookups stay in a
+        # few small tables instead of one per target, and each is grown once.
+        distinct = dict.fromkeys(models)  # each model once, in order
+        tables = {m: GapTable(model=m, beta=beta) for m in distinct if m.stationary}
+        pieces = {m: _LinearPieces(m, beta) for m in distinct if not m.stationary and m.linear}
+        self._tables = tuple(tables.get(m) for m in models)
         self._ln_beta = math.log(beta)
-        self._pieces = tuple(None if m.stationary or not m.linear else _LinearPieces(m, beta) for m in models)
+        self._pieces = tuple(pieces.get(m) for m in models)
         # per piece of a constant-cost model: x = ln(beta) c p and 1 / expm1(x), for the one-piece fast path
         self._x = tuple(tuple(self._ln_beta * m.c * p for p in m.p) for m in models)
         self._inv = tuple(tuple(0.0 if x == 0.0 else 1.0 / math.expm1(x) for x in xs) for xs in self._x)
