@@ -78,19 +78,19 @@ class GapTable:
 
     model: EventModel
     beta: float
-    _f: list[float] = field(default_factory=list)
-    _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} f[j]
+    _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} beta ** ECI(j)
 
     def _grow(self, n: int) -> None:
+        """Extend the sums to ``n`` on a copy, then publish it: the daemon's planner thread and its
+        event loop may grow one table at once (targets of one model share it), and a reader
+        holds either the old list or the new, each of them whole."""
         ln_beta = math.log(self.beta)
-        j = len(self._f)
-        total = self._prefix[-1] if self._prefix else 0.0
-        while j <= n:
-            v = math.exp(ln_beta * self.model.gap_eci(0, j))
-            self._f.append(v)
-            total += v
-            self._prefix.append(total)
-            j += 1
+        prefix = list(self._prefix)
+        total = prefix[-1] if prefix else 0.0
+        for j in range(len(prefix), n + 1):
+            total += math.exp(ln_beta * self.model.gap_eci(0, j))
+            prefix.append(total)
+        self._prefix = prefix
 
     def prefix(self, n: int) -> float:
         """sum_{j=0}^{n} beta ** ECI(j); 0 for n < 0."""

@@ -110,11 +110,13 @@ class PieceRow:
             return 0.0
         sums = self.sums
         if m >= len(sums):
+            sums = list(sums)  # grown on a copy, then published whole (two threads may grow one row)
             total = sums[-1] if sums else 0.0
             k1, k2 = self.k1, self.k2
             for i in range(len(sums), m + 1):  # one at a time, so the sums never depend on who grew them
                 total += math.exp(k1 * i + k2 * (i * (i + 1) // 2))
                 sums.append(total)
+            self.sums = sums
         return sums[m]
 
 
