@@ -78,19 +78,19 @@ class GapTable:
 
     model: EventModel
     beta: float
-    _f: list[float] = field(default_factory=list)
-    _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} f[j]
+    _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} beta ** ECI(j)
 
     def _grow(self, n: int) -> None:
+        """Extend the sums to ``n`` on a copy, then publish it: the daemon's planner thread and its
+        event loop may grow one table at once (targets of one model share it), and a reader
+        holds either the old list or the new, each of them whole."""
         ln_beta = math.log(self.beta)
-        j = len(self._f)
-        total = self._prefix[-1] if self._prefix else 0.0
-        while j <= n:
-            v = math.exp(ln_beta * self.model.gap_eci(0, j))
-            self._f.append(v)
-            total += v
-            self._prefix.append(total)
-            j += 1
+        prefix = list(self._prefix)
+        total = prefix[-1] if prefix else 0.0
+        for j in range(len(prefix), n + 1):
+            total += math.exp(ln_beta * self.model.gap_eci(0, j))
+            prefix.append(total)
+        self._prefix = prefix
 
     def prefix(self, n: int) -> float:
         """sum_{j=0}^{n} beta ** ECI(j); 0 for n < 0."""
@@ -109,9 +109,16 @@ class UtilityModel:
             raise ValueError(f"beta must be in (0, 1], got {beta}")
         self.models = models
         self.beta = beta
-        self._tables = tuple(GapTable(model=m, beta=beta) if m.stationary else None for m in models)
+        # Targets with equal event models share one table (its sums depend on the model alone,
+        # whoever grows it and in whatever order): a mission has a handful of distinct models (the
+        # paper's 20 targets one, the 16 x 200 mission eight), so the planner's lookups stay in a
+        # few small tables instead of one per target, and each is grown once.
+        distinct = dict.fromkeys(models)  # each model once, in order
+        tables = {m: GapTable(model=m, beta=beta) for m in distinct if m.stationary}
+        pieces = {m: _LinearPieces(m, beta) for m in distinct if not m.stationary and m.linear}
+        self._tables = tuple(tables.get(m) for m in models)
         self._ln_beta = math.log(beta)
-        self._pieces = tuple(None if m.stationary or not m.linear else _LinearPieces(m, beta) for m in models)
+        self._pieces = tuple(pieces.get(m) for m in models)
         # per piece of a constant-cost model: x = ln(beta) c p and 1 / expm1(x), for the one-piece fast path
         self._x = tuple(tuple(self._ln_beta * m.c * p for p in m.p) for m in models)
         self._inv = tuple(tuple(0.0 if x == 0.0 else 1.0 / math.expm1(x) for x in xs) for xs in self._x)
