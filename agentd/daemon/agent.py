@@ -55,11 +55,6 @@ log = logging.getLogger("agentd.agent")
 
 LOOP_RESTART_S = 0.5  # pause before a crashed loop restarts (no hot spin on a persistent fault)
 LEAVING_MODES = ("RTL", "LAND", "LANDED", "AUTO.RTL", "AUTO.LAND", "QLAND")  # a peer flying these is leaving the patrol
-
-
-def _leaving(state: wire.VehicleState | None) -> bool:
-    """A peer's last state says it is leaving the patrol: its autopilot returns or lands, or it flies home."""
-    return state is not None and (state.home_bound or state.mode.upper() in LEAVING_MODES)
 SILENT_NO_FUEL_S = 600.0  # without a fuel model, a silent peer is presumed down after this long (mission s)
 FLIGHT_MARGIN_STEPS = 1  # per visit, beyond a departure epoch: upload, acceleration, turn (patrol schedule)
 PLAN_ALIGN_EPOCHS = 2  # patrol plans are rebuilt on even epochs, so peers noticing a change apart rebuild alike
@@ -67,6 +62,11 @@ PRESENCE_EPOCHS = 4  # identity on: a peer silent (no verified message) this man
 PATROL_WAIT_SHARE = 0.75  # of the Planning budget, the longest the patrol exchange waits for the peers' proposals
 GC_SKIP_MAX = 3  # epochs the garbage collection may wait for a reaction still running at mid-epoch
 REACTING = {EventKind.THREAT, EventKind.NO_FLY_ZONE, EventKind.FUEL_LEVEL, EventKind.COMMAND, EventKind.EPOCH}
+
+
+def _leaving(state: wire.VehicleState | None) -> bool:
+    """A peer's last state says it is leaving the patrol: its autopilot returns or lands, or it flies home."""
+    return state is not None and (state.home_bound or state.mode.upper() in LEAVING_MODES)
 
 
 class Agent(Inbound, Catchup):
