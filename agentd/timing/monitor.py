@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from agentd.ratelimit import RateLimiter
 from agentd.timing.network import IntentionNetwork
 
 # Bucket upper bounds as fractions of the budget (or of the deadline for reactions);
@@ -91,8 +92,6 @@ class IntentionTiming:
     cpu: Histogram  # time on a CPU of every run whose CPU time was given
     host_preempted: int = 0
     wait_unknown: int = 0  # runs measured without a run-queue wait (no schedstat): judged on wall time alone
-    suppressed: int = 0  # host_preempted warnings not logged since the last one (rate limit)
-    last_logged: float | None = None
 
     @classmethod
     def scaled(cls, budget_s: float) -> IntentionTiming:
@@ -111,8 +110,7 @@ class TimingMonitor:
                  preempted_log_interval_s: float = PREEMPTED_LOG_INTERVAL_S) -> None:
         self.network = network
         self.log = logger or log
-        self.clock = clock  # only for the host_preempted warnings' rate limit
-        self.preempted_log_interval_s = preempted_log_interval_s
+        self._preempted_log = RateLimiter(preempted_log_interval_s, clock)  # per intention; every run is counted
         self.runs = {i.name: IntentionTiming.scaled(i.budget_s) for i in network.intentions}
         self.intentions = {name: t.wall for name, t in self.runs.items()}  # wall-time histograms, as before
         self.reactions = Histogram.scaled(network.deadline_s)
@@ -154,11 +152,9 @@ class TimingMonitor:
 
     def _log_preempted(self, run: IntentionTiming, name: str, seconds: float, waited: float, budget: float,
                        cpu: float | None) -> None:
-        now = self.clock()
-        if run.last_logged is not None and now - run.last_logged < self.preempted_log_interval_s:
-            run.suppressed += 1
+        suppressed = self._preempted_log.allow(name)
+        if suppressed is None:
             return
-        suppressed, run.suppressed, run.last_logged = run.suppressed, 0, now
         self.log.warning("timing.host_preempted intention=%s measured_s=%.6f waited_s=%.6f budget_s=%.6f "
                          "cpu_s=%s total=%d not_logged_since_last=%d",
                          name, seconds, waited, budget, _maybe(cpu), run.host_preempted, suppressed,
