@@ -283,9 +283,8 @@ class NegotiationDriver:
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
         stale = getattr(self.negotiator, "stale_plans", 0)
-        extra = {"members": members} if isinstance(self.negotiator, PatrolNegotiator) else {}
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
-                                       alive=alive, peers=peers, **extra)
+                                       alive=alive, peers=peers, members=members)
         if getattr(self.negotiator, "stale_plans", 0) > stale:
             k, idle, gap, held = self.negotiator.stale_reason  # type: ignore[attr-defined]
             log.info("patrol.plan_stale epoch=%d target=%s idle_steps=%d planned_gap_steps=%.1f held_until=%s "

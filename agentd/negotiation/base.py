@@ -81,11 +81,14 @@ class Negotiator(Protocol):
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
               last_obs: Sequence[int], alive: frozenset[int] | None = None,
-              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
+              peers: Mapping[int, VehicleSituation] | None = None,
+              members: frozenset[int] | None = None) -> Action:
         """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send.
 
         ``alive``: the peers taking part; ``peers``: what is known of their
-        situations (the patrol negotiator plans from them; the DSA ignores it).
+        situations; ``members``: the peers a fleet plan is for, those in sight
+        and those out of sight a moment (default ``alive``). The patrol
+        negotiator plans from both; the DSA, which plans per vehicle, ignores them.
         """
         ...
 

@@ -110,8 +110,9 @@ class DsaNegotiator:
 
     def begin(self, *, epoch: int, now: int, situation: VehicleSituation, previous: Itinerary | None,
               last_obs: Sequence[int], alive: frozenset[int] | None = None,
-              peers: Mapping[int, VehicleSituation] | None = None) -> Action:
-        """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send."""
+              peers: Mapping[int, VehicleSituation] | None = None,
+              members: frozenset[int] | None = None) -> Action:
+        """Start the negotiation of ``epoch`` at step ``now``; returns the round-1 Send (``peers``, ``members`` unused)."""
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
         self._move(Event.BEGIN, State.AWAIT_PROPOSALS)
