@@ -29,7 +29,7 @@ import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
@@ -40,6 +40,9 @@ from agentd.ratelimit import RateLimiter
 from agentd.wire import (PEER_SIGNED_TYPES, SIGNED_TYPES, Command, Envelope, Message, MessageRejected, MissionOffer,
                          Observation, Proposal, SignedMessage, StatusReply, VehicleState, canonical, decode_envelope,
                          envelope_bytes, from_body, to_body)
+
+if TYPE_CHECKING:
+    from agentd.model.mission import Mission
 
 log = logging.getLogger(__name__)
 
@@ -302,9 +305,12 @@ class PeerKeys:
         return self._ids.get(vehicle)
 
     def verify(self, env: Envelope) -> None:
-        """MessageRejected (``unsigned``, ``wrong_key``, ``bad_signature``) unless the named vehicle signed ``env``."""
+        """MessageRejected (``unknown_vehicle``, ``unsigned``, ``wrong_key``, ``bad_signature``) unless the
+        vehicle ``env`` names is listed and signed it."""
         vehicle = getattr(env.message, "vehicle", None)
         what = f"{env.message.TYPE} of vehicle {vehicle}"
+        if vehicle not in self._public:
+            raise MessageRejected("unknown_vehicle", f"{what}: the mission lists no such vehicle")
         if env.sig is None or env.key is None or env.signed_bytes is None:
             raise MessageRejected("unsigned", f"{what} carries no signature (the mission lists vehicle keys)")
         if env.key != self._ids.get(vehicle):  # type: ignore[arg-type]
@@ -315,6 +321,12 @@ class PeerKeys:
             self._public[vehicle].verify(env.sig, env.signed_bytes)  # type: ignore[index]
         except InvalidSignature:
             raise MessageRejected("bad_signature", f"{what}: signature does not match its key") from None
+
+
+def mission_keys(mission: Mission | None) -> PeerKeys | None:
+    """The vehicle keys ``mission`` lists (None without a mission, or when it lists none: identity off)."""
+    raw = mission.vehicle_keys() if mission is not None else None
+    return PeerKeys(raw) if raw else None
 
 
 def identity_problem(keys: Mapping[int, bytes], vehicle: int, key: SigningKey | None) -> str | None:

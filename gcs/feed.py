@@ -25,9 +25,9 @@ from typing import Any
 from agentd import wire
 from agentd.daemon.catchup import CONSTRAINT_KINDS, active_zones
 from agentd.errors import PeerProtocolError
-from agentd.security import PeerKeys, Verifier
+from agentd.security import PeerKeys, Verifier, mission_keys
 from agentd.transport.base import Closeable, TransportError
-from gcs.link import Link, check_signed, newer_revision, peer_keys
+from gcs.link import Link, newer_revision
 from gcs.live import FleetView
 
 log = logging.getLogger("gcs.serve")
@@ -85,7 +85,7 @@ class Feed:
         keys = self._peer_keys()
         if keys is not None:  # the map shows only what the vehicle itself said (docs/PROTOCOL.md "Vehicle identity")
             try:
-                check_signed(keys, env)
+                keys.verify(env)
             except wire.MessageRejected as e:
                 self._drop(key, str(e))
                 return None
@@ -97,7 +97,7 @@ class Feed:
         if mission is None:
             return None
         if self._keys_of is not mission.vehicles:
-            self._keys_of, self._keys = mission.vehicles, peer_keys(mission)
+            self._keys_of, self._keys = mission.vehicles, mission_keys(mission)
         return self._keys
 
     def _on_state(self, key: str, payload: bytes) -> None:

@@ -65,21 +65,6 @@ class MissionFetch:
     problems: list[str] = field(default_factory=list)
 
 
-def peer_keys(mission: Mission | None) -> PeerKeys | None:
-    """The vehicle keys ``mission`` lists (None without a mission, or when it lists none: identity off)."""
-    raw = mission.vehicle_keys() if mission is not None else None
-    return PeerKeys(raw) if raw else None
-
-
-def check_signed(keys: PeerKeys, env: wire.Envelope) -> None:
-    """MessageRejected unless the vehicle ``env``'s body names is in the mission and signed it."""
-    vehicle = getattr(env.message, "vehicle", None)
-    if vehicle not in keys:
-        raise wire.MessageRejected("unknown_vehicle", f"{env.message.TYPE} of vehicle {vehicle}: "
-                                                      "the mission lists no such vehicle")
-    keys.verify(env)
-
-
 def newer_revision(mission: Mission | None, statuses: Mapping[int, Mapping[str, Any]]) -> bool:
     """Whether to fetch the fleet's mission (again): none held, or a vehicle says it flies a newer revision."""
     revs = [s.get("revision") for s in statuses.values() if type(s.get("revision")) is int]
@@ -147,7 +132,7 @@ class Link:
                     raise PeerProtocolError(f"expected a status_reply, got {msg.TYPE}")
                 poll.signed = poll.signed or env.sig is not None
                 if keys is not None:
-                    check_signed(keys, env)
+                    keys.verify(env)
             except PeerProtocolError as e:
                 poll.problems.append(f"{key}: reply dropped ({e})")
                 continue

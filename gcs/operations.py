@@ -24,11 +24,11 @@ from agentd.errors import MissionError
 from agentd.model.mission import Mission
 from agentd.model.template import load_mission, parse_no_fly_zone, parse_threat, vehicle_key_text
 from agentd.security import (SigningKey, Verifier, generate_keypair, key_id, load_signing_key, load_verify_keys,
-                             public_raw, sign_message)
+                             mission_keys, public_raw, sign_message)
 from gcs import messages
 from gcs.config import GcsConfig
 from gcs.errors import GcsFailure, UsageError
-from gcs.link import Link, Opener, newer_revision, open_zenoh, peer_keys
+from gcs.link import Link, Opener, newer_revision, open_zenoh
 from gcs.logs import merge, read_observations
 from gcs.report import build_report, choose_window, with_added_zones, write_report
 from gcs.status import headline, render_table
@@ -236,7 +236,7 @@ async def _poll(link: Link, config: GcsConfig, trust: StatusTrust, wait_presence
         await link.presence(None, time.monotonic() + config.timeout_s)
     if trust.mission is None or trust.stale:
         await trust.fetch(link, config.timeout_s)
-    poll = await link.statuses(config.timeout_s, peer_keys(trust.mission))
+    poll = await link.statuses(config.timeout_s, mission_keys(trust.mission))
     for problem in poll.problems:
         print(f"gcs: warning: {problem}", file=sys.stderr)
     if poll.statuses and poll.signed:

@@ -33,7 +33,7 @@ from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_goal, parse_mission, parse_no_fly_zone, parse_threat
-from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem, sign_peer
+from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem, mission_keys, sign_peer
 
 log = logging.getLogger("agentd.agent")
 M = TypeVar("M")
@@ -166,8 +166,7 @@ class Inbound(Host):
             return None
         cached = self.__dict__.get("_peer_keys")
         if cached is None or cached[0] is not mission.vehicles:  # a zone added in flight keeps the vehicles tuple
-            raw = mission.vehicle_keys()
-            cached = self._peer_keys = (mission.vehicles, PeerKeys(raw) if raw else None)
+            cached = self._peer_keys = (mission.vehicles, mission_keys(mission))
         return cached[1]
 
     def encode(self, msg: wire.Message) -> bytes:
