@@ -159,9 +159,9 @@ class Feed:
         fetch = await self.link.mission(self.verifier, STATUS_TIMEOUT_S)
         for problem in fetch.problems:
             self._drop("mission", problem)
-        held = self.view.mission
-        if fetch.mission is not None and (held is None or fetch.mission.revision >= held.revision):
-            self.view.set_mission(fetch.mission)  # never back to an older revision a laggard still serves
+        newer = fetch.instead_of(self.view.mission)
+        if newer is not None:
+            self.view.set_mission(newer)
 
     async def poll_zones(self) -> None:
         """The zones added in flight that are in force, from every vehicle's signed constraint set."""

@@ -64,6 +64,12 @@ class MissionFetch:
     mission: Mission | None = None
     problems: list[str] = field(default_factory=list)
 
+    def instead_of(self, held: Mission | None) -> Mission | None:
+        """The fetched mission if it is to replace ``held``: never an older revision a laggard still serves."""
+        if self.mission is not None and (held is None or self.mission.revision >= held.revision):
+            return self.mission
+        return None
+
 
 def newer_revision(mission: Mission | None, statuses: Mapping[int, Mapping[str, Any]]) -> bool:
     """Whether to fetch the fleet's mission (again): none held, or a vehicle says it flies a newer revision."""

@@ -198,8 +198,7 @@ class StatusTrust:
         fetch = await link.mission(self.verifier, timeout)
         for problem in fetch.problems:
             print(f"gcs: warning: {problem}", file=sys.stderr)
-        if fetch.mission is not None and (self.mission is None or fetch.mission.revision >= self.mission.revision):
-            self.mission = fetch.mission
+        self.mission = fetch.instead_of(self.mission) or self.mission
 
     def warn_unverified(self) -> None:
         """Say once on stderr that the replies are shown unchecked, when there is no trusted mission.
