@@ -20,7 +20,7 @@ from typing import Callable
 from agentd.autopilot import Autopilot, AutopilotError, MissionItem, home_items, itinerary_to_items, waypoint_seqs
 from agentd.clock import FleetClock
 from agentd.errors import UnreachableError
-from agentd.model.mission import Point
+from agentd.model.mission import GeoOrigin, Point
 
 log = logging.getLogger("agentd.flight")
 
@@ -52,7 +52,7 @@ class FlightDirector:
         self._observation_task: asyncio.Task[None] | None = None
         autopilot.on_reached(self._reached)
 
-    async def fly_to(self, target: str, path: tuple[Point, ...], t_obs: float, origin) -> bool:  # type: ignore[no-untyped-def]
+    async def fly_to(self, target: str, path: tuple[Point, ...], t_obs: float, origin: GeoOrigin) -> bool:
         """Load and start the leg to ``target`` unless it is already what the vehicle flies."""
         if self.leg is not None and self.leg.target == target and self.leg.path == path:
             return False
@@ -100,7 +100,7 @@ class FlightDirector:
         except AutopilotError as e:
             log.warning("command.hold_failed error=%s", e)
 
-    async def return_home(self, path: tuple[Point, ...] | None = None, origin=None) -> None:  # type: ignore[no-untyped-def]
+    async def return_home(self, path: tuple[Point, ...] | None = None, origin: GeoOrigin | None = None) -> None:
         """Fly home: along ``path`` (around the zones, on this vehicle's layer) then RTL; RTL alone without one.
 
         The autopilot's RTL flies straight home at its own RTL altitude, across
