@@ -29,6 +29,7 @@ from agentd.daemon.beliefs import Beliefs, install_mission, revise
 from agentd.daemon.catchup import Catchup
 from agentd.daemon.collector import Collector
 from agentd.daemon.config import DaemonConfig
+from agentd.daemon import heap
 from agentd.daemon.flight import FlightDirector, safe_path
 from agentd.daemon.inbound import Inbound
 from agentd.daemon.links import LinkMonitor
@@ -233,6 +234,7 @@ class Agent(Inbound, Catchup):
         while True:
             p = await self.queue.get()
             arrived = loop.time()
+            problem = self.beliefs.problem
             try:
                 events = revise(self.beliefs, p, self.clock.now())
             except (MissionError, ValueError) as e:
@@ -242,6 +244,8 @@ class Agent(Inbound, Catchup):
                 log.exception("belief_revision.crashed perception=%s", type(p).__name__)
                 self.counters["belief_revision_errors"] += 1
                 continue
+            if self.beliefs.problem is not problem:  # a mission or a zone: a new Problem was built
+                heap.release()
             if isinstance(p, MissionAccepted):
                 self._new_mission()
             elif isinstance(p, (NewNoFlyZone, NewThreat)):
@@ -324,6 +328,7 @@ class Agent(Inbound, Catchup):
             raise MissionError(problem, source=mission.name, path="vehicles")
         install_mission(self.beliefs, revision, mission, self.clock.now())
         self._new_mission()
+        heap.release()  # what building the Problem freed (docs/ARCHITECTURE.md, "Memory")
 
     def _new_mission(self) -> None:
         b = self.beliefs

@@ -19,6 +19,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Awaitable, Callable
 
+from agentd.daemon import heap
 from agentd.daemon.library import Library, run_planner
 from agentd.model.mission import Mission
 from agentd.model.problem import Problem
@@ -229,7 +230,10 @@ class NegotiationDriver:
 
             def work():  # runs in a worker thread: the plan is pure computation
                 t0 = time.perf_counter()
-                return build_patrol(target, inputs), inputs.key, target, (time.perf_counter() - t0) * 1000.0
+                plan = build_patrol(target, inputs)
+                ms = (time.perf_counter() - t0) * 1000.0
+                heap.release()  # what the tour solver freed, in this thread's arena (agentd.daemon.heap)
+                return plan, inputs.key, target, ms
 
             self._building = asyncio.get_running_loop().run_in_executor(None, work)
 
