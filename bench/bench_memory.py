@@ -13,6 +13,12 @@ msgpack and PyVRP, which the patrol planner loads when it first plans: the
 floor before any of the daemon's own code runs), plus the import of the
 daemon's modules alone.
 
+The breakdown: the daemon's imports one after another in one interpreter, then a
+Zenoh session like the daemon's, VmRSS after each step (:data:`STEPS`); what a
+daemon holds beyond their total is its run time (the mission's Problem, its
+threads, its heaps). Each process row also shows the file-backed and anonymous
+parts of its RSS and its thread count.
+
 Target (issue 11): <= 60 MB with the example mission. Writes bench/results/memory.json.
 
     .venv/bin/python bench/bench_memory.py [--seconds 8] [--missions example,fleet16-200]
@@ -46,6 +52,34 @@ BASELINES = {
 }
 
 
+# Where the RSS goes: the daemon's imports one after another in one interpreter (so a module shared by two
+# libraries counts for the first), then a Zenoh session like the daemon's; VmRSS after each step.
+STEPS = (
+    ("python", ""),
+    ("asyncio (it imports ssl: OpenSSL)", "import asyncio"),
+    ("yaml, msgpack", "import yaml, msgpack"),
+    ("cryptography (Ed25519)", "import cryptography.hazmat.primitives.asymmetric.ed25519"),
+    ("numpy", "import numpy"),
+    ("shapely", "import shapely"),
+    ("zenoh", "import zenoh"),
+    ("pymavlink's common dialect", "import pymavlink.dialects.v20.common"),
+    ("pyvrp (the patrol planner's tour solver)", "import pyvrp"),
+    ("the daemon's modules", "import agentd.daemon.agent, agentd.daemon.cli"),
+    ("a Zenoh session (peer, listening)",
+     "from agentd.transport.zenoh_transport import make_config\n"
+     "_session = zenoh.open(make_config(listen=['tcp/127.0.0.1:0']))\ntime.sleep(1.0)"),
+)
+_STEP_CODE = """
+import json, re, sys, time
+def _rss():
+    with open('/proc/self/status') as f:
+        return int(re.search(r'VmRSS:\\s+(\\d+)', f.read()).group(1))
+for _name, _code in json.loads(sys.argv[1]):
+    exec(_code)
+    print(json.dumps([_name, _rss()]), flush=True)
+"""
+
+
 def free_tcp_port() -> int:
     """A TCP port on 127.0.0.1 that is free right now (for the daemon's Zenoh listener)."""
     with socket.socket() as s:
@@ -62,12 +96,14 @@ def memory_kb(pid: int) -> dict[str, int]:
     status = Path(f"/proc/{pid}/status").read_text()
     rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
     return {"rss": _kb(status, "VmRSS"), "hwm": _kb(status, "VmHWM"), "pss": _kb(rollup, "Pss"),
-            "uss": _kb(rollup, "Private_Clean") + _kb(rollup, "Private_Dirty")}
+            "uss": _kb(rollup, "Private_Clean") + _kb(rollup, "Private_Dirty"),
+            "anon": _kb(status, "RssAnon"), "file": _kb(status, "RssFile"), "threads": _kb(status, "Threads")}
 
 
 def sample(proc: subprocess.Popen, seconds: float) -> dict[str, float]:
-    """Last RSS, PSS and USS and the peak RSS of ``proc`` over ``seconds``, in MB."""
-    last = {"rss": 0, "hwm": 0, "pss": 0, "uss": 0}
+    """Last RSS (and its anonymous and file-backed parts), PSS, USS and thread count, and the peak RSS of ``proc``
+    over ``seconds``, in MB."""
+    last = {"rss": 0, "hwm": 0, "pss": 0, "uss": 0, "anon": 0, "file": 0, "threads": 0}
     peak = 0
     end = time.monotonic() + seconds
     while time.monotonic() < end and proc.poll() is None:
@@ -77,7 +113,21 @@ def sample(proc: subprocess.Popen, seconds: float) -> dict[str, float]:
     if proc.poll() is not None:
         raise RuntimeError(f"process {proc.args!r} exited with {proc.returncode} while being measured")
     return {"rss_mb": last["rss"] / 1024, "peak_mb": peak / 1024, "pss_mb": last["pss"] / 1024,
-            "uss_mb": last["uss"] / 1024}
+            "uss_mb": last["uss"] / 1024, "anon_mb": last["anon"] / 1024, "file_mb": last["file"] / 1024,
+            "threads": last["threads"]}
+
+
+def breakdown() -> list[dict[str, float | str]]:
+    """VmRSS after each of :data:`STEPS`, in one interpreter: ``total_mb`` and ``added_mb`` per step."""
+    out = subprocess.run([sys.executable, "-c", _STEP_CODE, json.dumps(STEPS)], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120, check=True).stdout
+    rows: list[dict[str, float | str]] = []
+    before = 0.0
+    for line in out.splitlines():
+        name, kb = json.loads(line)
+        rows.append({"step": name, "total_mb": kb / 1024, "added_mb": kb / 1024 - before})
+        before = kb / 1024
+    return rows
 
 
 def baseline(code: str, seconds: float) -> dict[str, float]:
@@ -138,24 +188,37 @@ def main(argv: list[str] | None = None) -> int:
         for m in missions:
             rows[f"agentd, {m.stem}"] = daemon(m, args.seconds, Path(tmp))
             print(f"  agentd, {m.stem}: {rows[f'agentd, {m.stem}']['rss_mb']:.1f} MB", flush=True)
+    steps = breakdown()
     base = rows["import zenoh, numpy, shapely"]["rss_mb"]
     base_uss = rows["import zenoh, numpy, shapely"]["uss_mb"]
     print(f"\n{'process':36s} {'RSS MB':>8s} {'peak MB':>8s} {'x imports':>10s} {'PSS MB':>8s} {'USS MB':>8s} "
-          f"{'x imports':>10s}")
+          f"{'x imports':>10s} {'anon MB':>8s} {'file MB':>8s} {'threads':>8s}")
     for name, r in rows.items():
         r["ratio_to_imports"] = r["rss_mb"] / base
         r["uss_ratio_to_imports"] = r["uss_mb"] / base_uss
         print(f"{name:36s} {r['rss_mb']:8.1f} {r['peak_mb']:8.1f} {r['ratio_to_imports']:10.2f} {r['pss_mb']:8.1f} "
-              f"{r['uss_mb']:8.1f} {r['uss_ratio_to_imports']:10.2f}")
-    print("RSS counts every shared-library page the process touched (zenoh's own library is about 15 MB of it);\n"
-          "USS counts only the pages no other process shares: the daemon's own cost.")
+              f"{r['uss_mb']:8.1f} {r['uss_ratio_to_imports']:10.2f} {r['anon_mb']:8.1f} {r['file_mb']:8.1f} "
+              f"{r['threads']:8d}")
+    print("RSS counts every shared-library page the process touched (zenoh's own library is about 12 MB of it);\n"
+          "USS counts only the pages no other process shares: the daemon's own cost. file = RSS of mapped files\n"
+          "(the libraries' code), anon = the heaps, Python's objects and the thread stacks.")
+    print(f"\nwhere the daemon's RSS goes (its imports in its order in one interpreter, each step's VmRSS):\n"
+          f"{'step':44s} {'+MB':>7s} {'total MB':>9s}")
+    for st in steps:
+        print(f"{st['step']:44s} {st['added_mb']:7.1f} {st['total_mb']:9.1f}")
+    floor = float(steps[-1]["total_mb"])
+    for m in missions:
+        r = rows[f"agentd, {m.stem}"]
+        r["run_time_mb"] = r["rss_mb"] - floor
+        print(f"{'agentd, ' + m.stem + ': at run time':44s} {r['run_time_mb']:7.1f} {r['rss_mb']:9.1f}")
+    print("(at run time: the daemon's RSS beyond the steps' total: its mission's Problem, its threads, its heaps)")
     example = rows.get("agentd, example")
     verdict = "n/a" if example is None else ("PASS" if example["rss_mb"] <= TARGET_MB else "FAIL")
     print(f"\nagentd with the example mission: target <= {TARGET_MB:.0f} MB: {verdict} "
           f"(issue 11 measured 91-107 MB before)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"bench": "memory", "seconds": args.seconds, "rows": rows,
+    out.write_text(json.dumps({"bench": "memory", "seconds": args.seconds, "rows": rows, "breakdown": steps,
                                "target": {"rss_mb": TARGET_MB, "verdict": verdict},
                                "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                                            "load_avg": os.getloadavg()}}, indent=1) + "\n")
