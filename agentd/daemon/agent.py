@@ -328,7 +328,7 @@ class Agent(Inbound, Catchup):
             raise MissionError(problem, source=mission.name, path="vehicles")
         install_mission(self.beliefs, revision, mission, self.clock.now())
         self._new_mission()
-        heap.release()  # what building the Problem freed (docs/ARCHITECTURE.md, "Memory")
+        heap.release()  # what building the Problem freed (agentd.daemon.heap)
 
     def _new_mission(self) -> None:
         b = self.beliefs
