@@ -3,6 +3,10 @@
 Each row reads one field of one bench's JSON in bench/results/; a bench that
 did not run (or whose JSON lacks the field) shows ``-`` rather than a stale or
 made-up number. The "issue" column is what issue 11 measured before the work.
+The source column names the JSON and the profile that wrote it (bench/run_all.py
+stamps it: ``quick``, ``full``; ``by hand`` when a bench ran outside the runner);
+a quick figure measured on less than the full profile's size is marked ``*`` and
+what it measured less is listed under the table.
 """
 
 from __future__ import annotations
@@ -51,18 +55,20 @@ ROWS: list[Row] = [
 ]
 
 
-def _read(name: str) -> dict[str, Any] | None:
+def _read(results: Path, name: str) -> dict[str, Any] | None:
     try:
-        return json.loads((RESULTS / name).read_text())
+        data = json.loads((results / name).read_text())
     except (OSError, ValueError):
         return None
+    return data if isinstance(data, dict) else None
 
 
-def table(fresh: set[str] | None = None) -> list[str]:
+def table(fresh: set[str] | None = None, results: Path = RESULTS) -> list[str]:
     """The summary lines; ``fresh`` names the JSON files written by this run (others are marked stale)."""
     lines = [f"{'figure (issue 11)':48s} {'issue':>8s} {'now':>9s} {'now/issue':>10s} {'target':>7s}  source"]
+    smaller: dict[str, str] = {}
     for figure, before, target, name, read in ROWS:
-        data = _read(name)
+        data = _read(results, name)
         try:
             now = float(read(data)) if data is not None else None
         except (KeyError, TypeError, ValueError):
@@ -70,6 +76,18 @@ def table(fresh: set[str] | None = None) -> list[str]:
         ratio = f"{now / before:10.2f}" if now is not None and before else f"{'-':>10s}"
         shown = f"{now:9.2f}" if now is not None else f"{'-':>9s}"
         issue = f"{before:8.1f}" if before is not None else f"{'-':>8s}"
-        note = name if fresh is None or name in fresh else f"{name} (not from this run)"
-        lines.append(f"{figure:48s} {issue} {shown} {ratio} {target:>7s}  {note if data is not None else '-'}")
+        if data is None:
+            note = "-"
+        else:
+            profile = data.get("profile") or "by hand"
+            if data.get("profile_smaller"):
+                smaller[name] = data["profile_smaller"]
+                profile += "*"
+            note = f"{name} {profile}"
+            if fresh is not None and name not in fresh:
+                note += " (not from this run)"
+        lines.append(f"{figure:48s} {issue} {shown} {ratio} {target:>7s}  {note}")
+    if smaller:
+        lines.append("* measured smaller than the full profile (make bench-full) measures it:")
+        lines.extend(f"  {name}: {what}" for name, what in smaller.items())
     return lines
