@@ -59,25 +59,24 @@ QUICK: dict[str, Quick] = {
     "catchup": Quick(("--trials", "1"), "1 trial (full: 3)"),
     "experiment": Quick(("--planners-only",), ""),  # the figure itself: 150 runs, both planners, 2 workers;
     # what is skipped is the second timing of all four strategies, which no summary row reads
-    "field_links": Quick(("--conditions", "clean,delay50", "--seconds", "15", "--warmup", "8"),
-                         "conditions clean and delay50 only, 15 s windows after 8 s (full: 10 conditions, 45 s after 10 s)"),
-    "identity": Quick(("--n", "1000", "--seconds", "12", "--rounds", "1"),
-                      "1000 messages per block, one 12 s fleet run per condition (full: 2000, two 25 s runs)"),
+    "field_links": Quick(("--conditions", "clean,delay50", "--seconds", "10", "--warmup", "6"),
+                         "conditions clean and delay50 only, 10 s windows after 6 s (full: 10 conditions, 45 s after "
+                         "10 s): a handful of observations each, a smoke run whose ratio is noise"),
+    "identity": Quick(("--n", "1000", "--seconds", "10", "--rounds", "1"),
+                      "1000 messages per block, one 10 s fleet run per condition (full: 2000, two 25 s runs)"),
     "memory": Quick(("--seconds", "4"), "4 s of RSS sampling per process (full: 8 s)"),
-    "negotiation": Quick(("--sizes", "4,16", "--seconds", "15", "--pings", "500"),
-                         "fleets of 4 and 16 (no 8), 15 s of flight each, 500 raw round trips (full: 4,8,16, 25 s, 1000)"),
-    "piecewise": Quick(("--seeds", "2"), "2 seeded runs per row (full: 5)"),
-    "planner": Quick(("--seeds", "2", "--calls", "1000"),
-                     "1000 calls sampled from 2 seeded missions (full: 2000 calls from 4)"),
-    "planning_curve": Quick(("--sizes", "20,200", "--seeds", "1"),
-                            "sizes 20 and 200 only, 1 seeded run each (full: 20,50,100,200, 2 runs)"),
-    "quality": Quick(("--runs", "10", "--dynamic-runs", "5"), "10 runs per static, 5 per dynamic scenario (full: 150, 50)"),
-    "scale": Quick(("--full-baseline",), ""),  # the size (16 x 200, 1000 steps) in both profiles; quick adds
-    # the one-at-a-time set-up of all 200 targets, which a summary row reads
+    "negotiation": Quick(("--sizes", "4,16"), "no 8-daemon fleet (full: 4, 8, 16); the 4 and 16 the rows read "
+                                              "are flown as in full (25 s each, 1000 raw round trips)"),
+    "piecewise": Quick((), ""),  # piecewise, planner, planning_curve: about 10 s each at full size
+    "planner": Quick((), ""),
+    "planning_curve": Quick((), ""),
+    "quality": Quick(("--runs", "4", "--dynamic-runs", "2"), "4 runs per static, 2 per dynamic scenario (full: 150, 50)"),
+    "scale": Quick(("--full-baseline",), ""),  # the size (16 x 200, 1000 steps) in both profiles, both with
+    # the one-at-a-time set-up of all 200 targets, which a summary row reads (FULL_ARGS)
     "serve": Quick(("--seconds", "8", "--loads", "2"), "8 s CPU windows, 2 page loads (full: 20 s, 5)"),
     "sitl_fleet": Quick(("--seconds", "8"), "8 s window (full: 20 s)"),
     "timing_exact": Quick((), ""),
-    "transport": Quick(("--messages", "300", "--epochs", "60"), "300 messages per run, 60 DSA epochs (full: 500, 100)"),
+    "transport": Quick((), ""),  # 25 s at full size
     "validate": Quick(("--repeat", "1"), "1 run per kind (full: median of 3)"),
     "vehicle_footprint": Quick(("--runs", "3"), "median of 3 fresh processes (full: 7)"),
     "verify": Quick((), ""),

@@ -5,8 +5,8 @@ did not run (or whose JSON lacks the field) shows ``-`` rather than a stale or
 made-up number. The "issue" column is what issue 11 measured before the work.
 The source column names the JSON and the profile that wrote it (bench/run_all.py
 stamps it: ``quick``, ``full``; ``by hand`` when a bench ran outside the runner);
-a quick figure measured on less than the full profile's size is marked ``*`` and
-what it measured less is listed under the table.
+a figure from a bench the quick profile ran smaller than the full one is marked
+``*``, and what the quick form left out is listed under the table.
 """
 
 from __future__ import annotations
@@ -88,6 +88,6 @@ def table(fresh: set[str] | None = None, results: Path = RESULTS) -> list[str]:
                 note += " (not from this run)"
         lines.append(f"{figure:48s} {issue} {shown} {ratio} {target:>7s}  {note}")
     if smaller:
-        lines.append("* measured smaller than the full profile (make bench-full) measures it:")
+        lines.append("* the quick profile ran this bench smaller than the full one (make bench-full) does:")
         lines.extend(f"  {name}: {what}" for name, what in smaller.items())
     return lines

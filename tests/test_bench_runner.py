@@ -60,10 +60,11 @@ def test_the_quick_profile_keeps_the_figures_the_issue_defines_by_their_size() -
     assert run_all.QUICK["experiment"].smaller == ""
     scale = _opts(run_all.QUICK["scale"].args)
     assert "--full-baseline" in scale and not {"--horizon", "--strategies"} & set(scale)
-    assert {"4", "16"} <= set(_opts(run_all.QUICK["negotiation"].args)["--sizes"].split(","))  # rows at 4 and 16
-    assert "200" in _opts(run_all.QUICK["planning_curve"].args)["--sizes"].split(",")  # the 200-target row
-    memory = _opts(run_all.QUICK["memory"].args).get("--missions")
-    assert memory is None or {"example", "fleet16-200"} <= set(memory.split(","))
+    # the rows read these sizes: a quick --sizes / --missions must keep them (absent: the bench's default has them)
+    for name, opt, needed in (("negotiation", "--sizes", {"4", "16"}), ("planning_curve", "--sizes", {"200"}),
+                              ("memory", "--missions", {"example", "fleet16-200"})):
+        given = _opts(run_all.QUICK[name].args).get(opt)
+        assert given is None or needed <= set(given.split(",")), f"{name} {opt} {given} drops {needed}"
 
 
 def test_a_quick_form_that_shortens_a_measurement_says_what_it_shortened() -> None:
@@ -151,7 +152,7 @@ def test_argument_errors(fake_bench: Path, capsys) -> None:
 def test_list_shows_each_profiles_arguments(capsys) -> None:
     assert run_all.main(["--list"]) == 0
     quick = capsys.readouterr().out
-    assert re.search(r"^negotiation\s+bench/bench_negotiation\.py --sizes 4,16", quick, re.M)
+    assert re.search(r"^negotiation\s+bench/bench_negotiation\.py --sizes 4,16$", quick, re.M)
     assert run_all.main(["--list", "--full"]) == 0
     full = capsys.readouterr().out
     assert re.search(r"^negotiation\s+bench/bench_negotiation\.py$", full, re.M)
@@ -173,6 +174,6 @@ def test_the_figures_table_marks_the_profile_and_lists_what_quick_measured_less(
     assert row["150-run paper-5.3, both planners, 2 workers (s)"].endswith("experiment.json quick")
     assert row["piecewise / constant p_e, worst ratio"].endswith("piecewise.json by hand (not from this run)")
     assert row["agentd RSS, example mission (MB)"].endswith("  -")
-    assert lines[len(summary.ROWS) + 1].startswith("* measured smaller")
+    assert lines[len(summary.ROWS) + 1].startswith("* the quick profile ran this bench smaller")
     assert lines[len(summary.ROWS) + 2:] == ["  planner.json: 10 calls (full: 2000)"]
 
