@@ -15,7 +15,8 @@ Run (as root: namespaces and iptables):
     .venv/bin/python bench/bench_field_links.py                          # every condition, 45 s each
     .venv/bin/python bench/bench_field_links.py --conditions clean,delay50,loss10 --seconds 30
     .venv/bin/python bench/bench_field_links.py --list
-Writes bench/results/field_links.json (merged with the conditions already there, so it can run in parts).
+Writes bench/results/field_links.json (merged with the conditions already there, so it can run in parts;
+each condition records the window it was measured with, the top-level fields are the latest invocation's).
 """
 
 from __future__ import annotations
@@ -168,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: {CONDITIONS[name]}", flush=True)
         results[name] = run(CONDITIONS[name], seconds=args.seconds, warmup=args.warmup, speedup=args.speedup,
                             keep=args.keep)
+        # the file merges the conditions of earlier invocations: each says the window it was measured with
+        results[name].update(seconds=args.seconds, warmup=args.warmup, speedup=args.speedup)
     base = results["clean"]
     for r in results.values():
         r["baseline_obs_per_min"] = base["obs_per_min"]
