@@ -207,11 +207,14 @@ def main(argv: list[str] | None = None, *, bench: Path = BENCH, heartbeat: float
         extra, smaller = bench_args(name, args.profile)
         print(f"\n===== {name} ({path.name} {' '.join(extra)}".rstrip() + ") =====", flush=True)
         before = {f: f.stat().st_mtime_ns for f in results.glob("*.json")}
+        t0 = time.perf_counter()
         try:
             rc, wall = run_one(name, [sys.executable, str(path), *extra], cwd=bench.parent, total_before=total,
                                budget=args.budget, heartbeat=heartbeat)
         except KeyboardInterrupt:
-            summary.append((name, None, 0.0, []))
+            wall = time.perf_counter() - t0
+            total += wall
+            summary.append((name, None, wall, []))
             interrupted = True
             break
         total += wall
