@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test demo bench experiment clean
+.PHONY: setup test demo bench bench-full experiment clean
 
 $(STAMP): pyproject.toml tests/requirements-mavproxy.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -33,8 +33,11 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m sitl.fleet.demo
 
-bench: $(STAMP)
+bench: $(STAMP)  # every bench in its quick form, under 10 minutes on 2 cores (bench/run_all.py QUICK)
 	$(BIN)/python bench/run_all.py
+
+bench-full: $(STAMP)  # every bench at its default size (about 40 minutes)
+	$(BIN)/python bench/run_all.py --full
 
 experiment: $(STAMP)
 	$(BIN)/sitl experiment paper-5.3 --runs 150

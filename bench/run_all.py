@@ -18,7 +18,7 @@ size in both profiles. Every JSON a bench writes is stamped with the profile
 and the arguments that produced it.
 
     .venv/bin/python bench/run_all.py                  # every bench, quick
-    .venv/bin/python bench/run_all.py --full           # every bench at its default size (about 30+ min)
+    .venv/bin/python bench/run_all.py --full           # every bench at its default size (about 40 min)
     .venv/bin/python bench/run_all.py --only planner   # just bench_planner.py (repeatable)
     .venv/bin/python bench/run_all.py --list           # the benches and their quick arguments
 """
