@@ -222,7 +222,12 @@ class NegotiationDriver:
                     self.counters["patrol_plans"] += 1
                     self.plan_ms.append(ms)
                     del self.plan_ms[:-50]
-                    log.info("patrol.plan routes=%d predicted_eci=%.5f build_ms=%.0f", len(plan.groups), plan.predicted, ms)
+                    slot = plan.slot(self.vehicle)
+                    ids = neg.problem.ids
+                    log.info("patrol.plan routes=%d predicted_eci=%.5f build_ms=%.0f digest=%s my_route=%s with=%s",
+                             len(plan.groups), plan.predicted, ms, neg.plan_digest,
+                             ",".join(ids[k] for k in slot[0].route) if slot else "-",
+                             ",".join(map(str, slot[0].vehicles)) if slot else "-")
         if self._building is None and neg.wanted is not None:
             inputs, target = neg.wanted, neg.problem
             neg.wanted = None
@@ -333,7 +338,12 @@ class NegotiationDriver:
                 self._patrol_plans(problem)
                 self.counters["incomplete"] += int(not action.outcome.complete)
                 self._watch_stall(situation, action.outcome, epoch)
-                self.counters["yields"] += action.outcome.collisions if self.negotiator.kind == "patrol" else 0
+                if isinstance(self.negotiator, PatrolNegotiator) and action.outcome.collisions:
+                    self.counters["yields"] += action.outcome.collisions
+                    if self.negotiator.last_yield is not None:
+                        k, peer, why = self.negotiator.last_yield
+                        log.info("patrol.yield epoch=%d target=%s to=%d because=%s", epoch, problem.ids[k], peer, why)
+                        self.negotiator.last_yield = None
                 self.epoch_ms.append((loop.time() - began) * 1000.0)
                 del self.epoch_ms[:-1000]
                 t_done = time.monotonic()

@@ -153,6 +153,7 @@ class PatrolNegotiator:
         self.stale_reason: tuple[int, int, float, int | None] | None = None  # target, idle, gap (steps), held until
         self.rejoin_waits = 0  # epochs a due visit waited for a peer back in sight to be heard
         self.released = 0  # commitments let go because a peer heard holds the same target and completes first
+        self.last_yield: tuple[int, int, str] | None = None  # my last yield: target, the peer it went to, why
 
     @property
     def epoch(self) -> int:
@@ -471,7 +472,7 @@ class PatrolNegotiator:
         period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
         return max(self.problem.t_obs + 1, int(period // 2))
 
-    def _beaten(self, target: int, done: int) -> bool:
+    def _beaten(self, target: int, done: int) -> tuple[int, str] | None:
         """Does a peer hold a better claim than mine (taking it now, completing at ``done``) on ``target``?
 
         A peer's held commitment always wins (whatever its ETA: it may be
@@ -479,6 +480,7 @@ class PatrolNegotiator:
         earlier completion, then the lower id (both sides apply the same order
         to the same two claims, so exactly one takes it); a peer's planned visit
         wins when it completes within half a slot period of mine and earlier.
+        Returns the peer that wins and why ("held", "taking", "planned"), else None.
         """
         sep = self._separation()
         mine = (done, self.vehicle)
@@ -487,13 +489,13 @@ class PatrolNegotiator:
                 if v.target != target:
                     continue
                 if i == 0 and it.committed:  # held: flying to it or observing it, never two at once
-                    return True
+                    return vid, "held"
                 if i == 0 and self._taking.get(vid) == self._epoch:
                     if (v.done, vid) < mine:
-                        return True
+                        return vid, "taking"
                 elif abs(v.done - done) < sep and (v.done, vid) < mine:
-                    return True
-        return False
+                    return vid, "planned"
+        return None
 
     def _held_first_by(self, mine: Visit, heard: set[int]) -> int | None:
         """A peer heard this epoch that holds my committed target too and completes it first (then: lower id).
@@ -544,7 +546,9 @@ class PatrolNegotiator:
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
             return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0, waiting=True))
         arrive = self._now + travel
-        if self._beaten(k, arrive + pb.t_obs):
+        beaten = self._beaten(k, arrive + pb.t_obs)
+        if beaten is not None:
+            self.last_yield = (k, *beaten)
             self._collisions += 1
             self._pos, self._next = j, None  # yield: the next position of my route at the next epoch
             return Done(Outcome(itinerary=Itinerary(vehicle=self.vehicle), complete=complete, replans=0, collisions=1))
