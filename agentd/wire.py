@@ -178,6 +178,19 @@ def _echo_in(v: Any) -> tuple[tuple[int, float, float], ...]:
     return tuple(out)
 
 
+MAX_SEEN = 500  # targets in one state's ``seen`` (a mission's most: agentd.model.bounds.MAX_TARGETS)
+MAX_STEP = 2**40  # a step number past this is garbage (steps are seconds or more: 35,000 years)
+
+
+def _seen_in(v: Any) -> tuple[int, ...]:
+    if not isinstance(v, (tuple, list)) or len(v) > MAX_SEEN:
+        raise ValueError(f"seen must be a list of at most {MAX_SEEN} steps")
+    bad = next((i for i, x in enumerate(v) if type(x) is not int or not 0 <= x <= MAX_STEP), None)
+    if bad is not None:
+        raise ValueError(f"seen[{bad}] must be a step from 0 to {MAX_STEP}, got {v[bad]!r}")
+    return tuple(v)
+
+
 def _set(obj: object, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
 
@@ -275,11 +288,15 @@ class VehicleState:
     # Flying home (recalled, low fuel): out of the patrol though the autopilot flies a mission (the path home
     # around the zones) rather than its RTL mode.
     home_bound: bool = False
+    # Each target's last observation (step) the sender knows of, in the mission's target order, 0 for none: a
+    # vehicle takes the later of its own and its peers', so the halves of a healed cut plan from equal knowledge.
+    seen: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _set(self, "t", _time("t", self.t))
         _set(self, "echo", _echo_in(self.echo))
+        _set(self, "seen", _seen_in(self.seen))
         if not isinstance(self.home_bound, bool):
             raise ValueError(f"home_bound must be a boolean, got {self.home_bound!r}")
         if self.revision is not None:

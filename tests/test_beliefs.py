@@ -116,6 +116,35 @@ def test_observations_from_peers_only_move_idleness_forward() -> None:
     assert not b.observe("no-such-target", 60.0)
 
 
+def test_a_peer_state_brings_the_observations_whose_messages_were_missed() -> None:
+    """After a cut each half knows only its own observations; the peers' states carry theirs (0: none yet)."""
+    from agentd.daemon.perceptions import PeerState
+    from agentd.wire import VehicleState
+
+    b = beliefs()  # took the mission at step 10: "not observed yet" is 10 here, 0 on the wire
+    n = len(MISSION.targets)
+    b.observe(MISSION.targets[0].id, 60.0)
+    assert b.seen() == (60,) + (0,) * (n - 1)
+
+    def state(seen, revision=1, t=70.0):
+        return PeerState(state=VehicleState(vehicle=2, t=t, position=(0.0, 0.0), alt=60.0, fuel=50.0, mode="AUTO",
+                                            intention="idle", committed=None, epoch=3, revision=revision,
+                                            constraints="", seen=tuple(seen)))
+
+    peer = [0] * n
+    peer[0], peer[1], peer[2] = 55, 64, 5  # older than mine; news; before I took the mission (stays "not yet")
+    revise(b, state(peer), 70.0)
+    assert b.last_obs[:3] == [60, 64, 10] and b.seen_caught_up == 1 and b.seen_refused == 0
+    assert b.seen()[:3] == (60, 64, 0)
+    later = list(peer)
+    later[3] = 69
+    for refused in (state(later, revision=2), state(later[:-1]), state([*later[:-1], 90])):  # other mission, count, future
+        revise(b, refused, 70.0)
+    assert b.last_obs[3] == 10 and b.seen_refused == 3
+    revise(b, state([0] * n), 70.0)  # an older sender's empty list, or a peer that saw nothing: nothing changes
+    assert b.last_obs[:3] == [60, 64, 10]
+
+
 def test_presence_and_epochs() -> None:
     b = beliefs()
     revise(b, PeerPresence(vehicle=2, alive=True), 1.0)

@@ -489,3 +489,55 @@ def test_a_target_the_plan_reaches_after_a_long_transient_is_not_stale_before_it
     neg.on_proposals([], alive=frozenset({1}))
     neg.begin(epoch=now + 2, now=now + 2, situation=sit, previous=None, last_obs=seen, alive=frozenset({1}))
     assert neg.stale_plans == 1 and neg.stale_reason[0] == k
+
+
+def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_observe_it_soonest() -> None:
+    """Plans that disagree with equal digests (each vehicle's leaves target 0 to the other, as after a healed cut
+    when their observations differed): no re-plan is installed here, so only the stale check's rescue can send a
+    vehicle; the one that can complete a visit first goes, once, and the other never doubles it."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+    from agentd.planning.patrol import Group, PatrolPlan, _phases
+
+    pb = paper_problem(4)
+    k, rest = 0, tuple(range(1, pb.n))
+
+    def plan(on_k: int, on_rest: int) -> PatrolPlan:
+        groups = []
+        for route, vid in (((k,), on_k), (rest, on_rest)):
+            phase, cycle = _phases(pb, route)
+            groups.append(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(vid,), origin=0))
+        return PatrolPlan(groups=tuple(groups), predicted=0.0)
+
+    negs = {}
+    for vid in (1, 2):
+        negs[vid] = PatrolNegotiator(pb, vid, builder=None)  # builder=None: the re-plans they ask for never come
+        negs[vid].install(plan(on_k=3 - vid, on_rest=vid), ("disagreeing", vid))
+    flyers = {vid: _Flyer(vid, pb.homes[vid]) for vid in negs}
+    seen = [0] * pb.n
+    went: list[tuple[int, int, int]] = []  # (vehicle, step taken, completion) of each commitment to k
+    stale_at = None
+    for now in range(1, 600):
+        for f in flyers.values():
+            if f.committed is not None and now >= f.committed.done:
+                seen[f.committed.target] = f.committed.done
+        sits = {vid: f.situation(pb, now) for vid, f in flyers.items()}
+        sends = {vid: n.begin(epoch=now, now=now, situation=sits[vid], previous=None, last_obs=list(seen),
+                              alive=frozenset({1, 2}), peers={3 - vid: sits[3 - vid]}) for vid, n in negs.items()}
+        if stale_at is None and any(n.stale_plans for n in negs.values()):
+            stale_at = now
+        for vid, n in negs.items():
+            out = n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome
+            if out.itinerary.committed and flyers[vid].committed is None and out.itinerary.visits[0].target == k:
+                went.append((vid, now, out.itinerary.visits[0].done))
+            flyers[vid].decided(out)
+    assert stale_at is not None, "the plans left target 0 to nobody: it must go stale"
+    assert went, "nobody flew to the stale target"
+    assert went[0][1] <= stale_at + 2, (went[0], stale_at)  # at once, not after another plan
+    # the plans never heal here, so the target goes stale again after each visit: each time one vehicle goes
+    assert sum(n.rescues for n in negs.values()) == len(went) > 1, ([n.rescues for n in negs.values()], went)
+    spans = sorted((t, done, vid) for vid, t, done in went)
+    assert all(b[0] >= a[1] for a, b in zip(spans, spans[1:])), f"two vehicles at target 0 at once: {spans}"
+    gap = negs[1]._gaps[k]
+    bound = max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS) + max(max(row) for row in pb.leg_steps) + pb.t_obs + 2
+    visits = [done for _, _, done in spans]
+    assert max(b - a for a, b in zip(visits, visits[1:])) <= bound, (visits, bound)

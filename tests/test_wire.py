@@ -123,6 +123,32 @@ def test_state_echoes_of_a_full_fleet_round_trip_as_floats():
     assert decode(encode(msg)) == msg
 
 
+@pytest.mark.parametrize("seen, fragment", [
+    ([3, True], "seen[1] must be a step"),
+    ([3, 4.0], "seen[1] must be a step"),
+    ([-1], "seen[0] must be a step"),
+    ([2**41], "seen[0] must be a step"),
+    ("123", "seen must be a list"),
+    ([0] * 501, "at most 500"),
+])
+def test_state_seen_steps_are_checked_entry_by_entry(seen, fragment):
+    with pytest.raises(ValueError) as e:
+        state(seen=seen)
+    assert fragment in str(e.value)
+
+
+def test_state_seen_of_the_largest_mission_round_trips_and_an_older_sender_may_leave_it_out():
+    from agentd.model.bounds import MAX_TARGETS
+    from agentd.wire import MAX_SEEN
+
+    assert MAX_SEEN == MAX_TARGETS  # one state can carry every target of any mission
+    msg = state(seen=list(range(MAX_TARGETS)))
+    assert decode(encode(msg)) == msg and msg.seen == tuple(range(MAX_TARGETS))
+    body = to_body(state())
+    del body["seen"]
+    assert decode(raw("state", body)).seen == ()
+
+
 def test_constraint_sets_hold_only_byte_strings_and_not_too_many():
     with pytest.raises(ValueError, match="commands\\[1\\] must be bytes"):
         ConstraintSet(vehicle=1, revision=0, commands=(b"", "text"))

@@ -277,7 +277,7 @@ class Agent(Inbound, Catchup):
                                     epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()),
-                                    home_bound=self.flight.home_bound)
+                                    home_bound=self.flight.home_bound, seen=b.seen())
             await self.transport.publish(self.keys.state(self.vid), self.encode(msg))
             self._published = msg
 
@@ -613,7 +613,8 @@ class Agent(Inbound, Catchup):
         out["assumption_violated"] = self.monitor.violations
         out["host_preempted"] = self.monitor.host_preempted
         out["stale_plans"] = getattr(self.negotiator, "stale_plans", 0)
-        for name in ("rejoin_waits", "disagreements", "disagreement_replans", "released"):
+        out["seen_caught_up"], out["seen_refused"] = self.beliefs.seen_caught_up, self.beliefs.seen_refused
+        for name in ("rejoin_waits", "disagreements", "disagreement_replans", "released", "rescues"):
             out[name] = getattr(self.negotiator, name, 0)
         out.update({f"verifier_{k}": v for k, v in getattr(self.verifier, "counters", {}).items()})
         return out

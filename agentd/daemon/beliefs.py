@@ -87,6 +87,8 @@ class Beliefs:
     # Mission seconds a peer may go without a verified message and still count as present, when the mission
     # lists vehicle keys (a liveliness token cannot be signed: anyone can declare one); None: the token decides.
     presence_s: float | None = None
+    seen_caught_up: int = 0  # targets whose later observation came from a peer's state (its message was missed)
+    seen_refused: int = 0  # peer states whose ``seen`` was not taken: another revision or target count, or the future
 
     @property
     def ready(self) -> bool:
@@ -142,6 +144,43 @@ class Beliefs:
         # the target the vehicle sits on does not count: the planner never re-picks it at once
         cheapest = min((d + h for d, h in legs if d > 1.0), default=0.0)
         return fuel.f_min + fuel.burn_per_m * cheapest
+
+    def seen(self) -> tuple[int, ...]:
+        """Each target's last observation step as a state carries it (``wire.VehicleState.seen``): 0 for none yet.
+
+        A target not observed since this vehicle took the mission holds that
+        instant (``idle_since``), which differs per vehicle: on the wire it is 0.
+        """
+        if self.problem is None:
+            return ()
+        return tuple(s if s > self.idle_since else 0 for s in self.last_obs)
+
+    def catch_up(self, state: VehicleState, t: float) -> int:
+        """Take the later observations a peer's state says it knows of; how many targets that brought news of.
+
+        Observation messages lost on the link or during a cut would otherwise
+        stay missing until each target is observed again, and the halves of a
+        healed partition would plan from different idleness. A state of another
+        mission revision or target count is refused whole, as is one naming a
+        step in the future (more than 2 steps: clocks are shared, but a state
+        is a moment old): none of it is news we could trust.
+        """
+        seen = state.seen
+        if not seen or self.mission is None:
+            return 0
+        if state.revision != self.revision or len(seen) != len(self.last_obs):
+            self.seen_refused += 1
+            return 0
+        if max(seen) > math.floor(t / self.mission.step_s) + 2:
+            self.seen_refused += 1
+            return 0
+        news = 0
+        for k, s in enumerate(seen):
+            if s > self.last_obs[k]:
+                self.last_obs[k] = s
+                news += 1
+        self.seen_caught_up += news
+        return news
 
     def observe(self, target: str, t: float) -> bool:
         """Record an observation (any vehicle's) completed at mission time ``t``; True if it is news."""
@@ -255,6 +294,7 @@ def _peer_obs(b: Beliefs, p: PeerObservation, t: float) -> list[Event]:
 
 def _peer_state(b: Beliefs, p: PeerState, t: float) -> list[Event]:
     b.peers.setdefault(p.state.vehicle, PeerBelief()).state = p.state
+    b.catch_up(p.state, t)
     return []
 
 

@@ -288,6 +288,7 @@ class NegotiationDriver:
                 self.negotiator.forget(vid)
                 log.info("patrol.peer_gone vehicle=%d (its last claims no longer block targets)", vid)
         stale = getattr(self.negotiator, "stale_plans", 0)
+        rescues = getattr(self.negotiator, "rescues", 0)
         action = self.negotiator.begin(epoch=epoch, now=now, situation=situation, previous=previous, last_obs=last_obs,
                                        alive=alive, peers=peers, members=members)
         if getattr(self.negotiator, "stale_plans", 0) > stale:
@@ -295,6 +296,10 @@ class NegotiationDriver:
             log.info("patrol.plan_stale epoch=%d target=%s idle_steps=%d planned_gap_steps=%.1f held_until=%s "
                      "(a target waited far past its planned gap: planning again)", epoch,
                      self.negotiator.problem.ids[k], idle, gap, held)  # type: ignore[attr-defined]
+        if getattr(self.negotiator, "rescues", 0) > rescues:
+            k, idle = self.negotiator.rescue_of  # type: ignore[attr-defined]
+            log.warning("patrol.rescue epoch=%d target=%s idle_steps=%d (stale: I can observe it soonest, going now)",
+                        epoch, self.negotiator.problem.ids[k], idle)  # type: ignore[attr-defined]
         exchanges = self.negotiator.exchanges
         while True:
             if isinstance(action, Send):

@@ -36,7 +36,9 @@ two vehicles that both hold one target (each half of a healed cut took it) leave
 it to the one completing first (``_held_first_by``); plans ignore observations
 younger than ``lag`` steps, and every proposal carries a digest of its plan's
 inputs so that peers flying different plans notice and plan again together
-(``_note_digests``).
+(``_note_digests``); a target far later than its plan said (stale) makes every
+vehicle plan again, and the member that can observe it soonest flies there at
+once (``_take_up``), since plans can disagree with equal digests.
 """
 
 from __future__ import annotations
@@ -154,6 +156,11 @@ class PatrolNegotiator:
         self.rejoin_waits = 0  # epochs a due visit waited for a peer back in sight to be heard
         self.released = 0  # commitments let go because a peer heard holds the same target and completes first
         self.last_yield: tuple[int, int, str] | None = None  # my last yield: target, the peer it went to, why
+        self._views: Mapping[int, VehicleSituation] = {}  # what I know of each peer's situation (the last epoch)
+        self._pool: frozenset[int] = frozenset()  # the members of the last epoch (in sight or within their grace)
+        self._rescue: tuple[int, int] | None = None  # a stale target I fly to first, and its last observation then
+        self.rescues = 0  # stale targets I flew to first, as the member that could observe them soonest
+        self.rescue_of: tuple[int, int] | None = None  # the last one: target, steps unobserved (for the driver's log)
 
     @property
     def epoch(self) -> int:
@@ -373,7 +380,50 @@ class PatrolNegotiator:
                 self.plan_key = None  # the next aligned epoch rebuilds it
                 self.stale_plans += 1
                 self.stale_reason = (k, now - last_obs[k], gap, held.get(k))
+                self._take_up(k, now, last_obs)
                 return
+
+    def _eta(self, vid: int, k: int, now: int) -> int:
+        """The step at which ``vid`` could complete a visit of ``k``, from what every member knows alike of it."""
+        view = self._views.get(vid)
+        if vid == self.vehicle and self._situation is not None and (view is None or self._situation.committed):
+            view = self._situation
+        start = self._start(vid, now, view)
+        travel = 0 if start.at == k else (self.problem.leg_steps[start.at][k] if start.at is not None
+                                          else start.steps_to[k])
+        return start.ready + travel + self.problem.t_obs
+
+    def _take_up(self, k: int, now: int, last_obs: Sequence[int]) -> None:
+        """A stale target: the member that can observe it soonest flies there first, whatever the plans say.
+
+        Re-planning cures plans built from different knowledge only if the new
+        ones agree; until then a target every plan leaves to another vehicle
+        stays unobserved (a healed cut left the busiest target unobserved for
+        three minutes while every vehicle re-planned). So, besides the re-plan,
+        the member with the earliest completion (its committed visit first,
+        then the leg; the lower id on a tie) takes it at once. Every vehicle
+        computes the same choice from the same starts; if two choose
+        themselves, the ordinary claim rules leave the target to one.
+        """
+        pool = sorted({self.vehicle} | {v for v in self._pool if v in self.problem.homes})
+        best = min(pool, key=lambda v: (self._eta(v, k, now), v))
+        if best != self.vehicle or (self._rescue is not None and self._rescue[0] == k):
+            return
+        self._rescue = (k, last_obs[k])
+        self.rescues += 1
+        self.rescue_of = (k, now - last_obs[k])
+
+    def _rescuing(self, now: int, situation: VehicleSituation) -> tuple[int, int, int] | None:
+        """My next visit if I fly to a stale target first (until it is observed, by anyone): (position, target, done)."""
+        if self._rescue is None:
+            return None
+        k, seen = self._rescue
+        if k < len(self._obs) and self._obs[k] > seen:  # observed since: nothing left to rescue
+            self._rescue = None
+            return None
+        if situation.committed is not None:
+            return None  # my commitment first (my completion time counted it)
+        return (self._pos if self._pos is not None else 0), k, now + self._travel(situation, k) + self.problem.t_obs
 
     def _held_visits(self) -> dict[int, int]:
         """Targets some vehicle holds a commitment to (mine or one announced), and when that visit completes."""
@@ -405,12 +455,14 @@ class PatrolNegotiator:
         self.state = State.AWAIT_PROPOSALS
         self._epoch, self._now, self._situation = epoch, now, situation
         in_sight = alive if alive is not None else frozenset(self.problem.homes)
+        self._views = peers or {}
+        self._pool = frozenset(in_sight | (members or frozenset()))
         self._settle_claims(situation)
         self._note_members(frozenset(in_sight))
         self._see_obs(last_obs)
         self._check_plan(now, last_obs)
         self._refresh_plan(epoch, now, situation, in_sight | (members or frozenset()), peers or {}, last_obs)
-        self._next = self._upcoming(now, situation)
+        self._next = self._rescuing(now, situation) or self._upcoming(now, situation)
         visits: list[Visit] = [situation.committed] if situation.committed is not None else []
         taking = False
         if self._next is not None:
@@ -472,15 +524,17 @@ class PatrolNegotiator:
         period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
         return max(self.problem.t_obs + 1, int(period // 2))
 
-    def _beaten(self, target: int, done: int) -> tuple[int, str] | None:
+    def _beaten(self, target: int, done: int, *, planned: bool = True) -> tuple[int, str] | None:
         """Does a peer hold a better claim than mine (taking it now, completing at ``done``) on ``target``?
 
         A peer's held commitment always wins (whatever its ETA: it may be
         running late); a peer taking the same target this epoch wins by the
         earlier completion, then the lower id (both sides apply the same order
         to the same two claims, so exactly one takes it); a peer's planned visit
-        wins when it completes within half a slot period of mine and earlier.
-        Returns the peer that wins and why ("held", "taking", "planned"), else None.
+        wins when it completes within half a slot period of mine and earlier
+        (not against ``planned=False``: a stale target's rescue, which no plan
+        served). Returns the peer that wins and why ("held", "taking",
+        "planned"), else None.
         """
         sep = self._separation()
         mine = (done, self.vehicle)
@@ -493,7 +547,7 @@ class PatrolNegotiator:
                 if i == 0 and self._taking.get(vid) == self._epoch:
                     if (v.done, vid) < mine:
                         return vid, "taking"
-                elif abs(v.done - done) < sep and (v.done, vid) < mine:
+                elif planned and abs(v.done - done) < sep and (v.done, vid) < mine:
                     return vid, "planned"
         return None
 
@@ -546,13 +600,16 @@ class PatrolNegotiator:
             wait = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=done - pb.t_obs, done=done),))
             return Done(Outcome(itinerary=wait, complete=complete, replans=0, collisions=0, waiting=True))
         arrive = self._now + travel
-        beaten = self._beaten(k, arrive + pb.t_obs)
+        rescue = self._rescue is not None and self._rescue[0] == k
+        beaten = self._beaten(k, arrive + pb.t_obs, planned=not rescue)
+        if rescue:  # taken, or another holds or takes it now: either way it is served; then my slot, joined anew
+            self._rescue, j = None, self._pos
         if beaten is not None:
             self.last_yield = (k, *beaten)
             self._collisions += 1
             self._pos, self._next = j, None  # yield: the next position of my route at the next epoch
             return Done(Outcome(itinerary=Itinerary(vehicle=self.vehicle), complete=complete, replans=0, collisions=1))
-        self._pos, self._next = j, None
+        self._pos, self._next = (None if rescue else j), None
         taken = Itinerary(vehicle=self.vehicle, visits=(Visit(target=k, arrive=arrive, done=arrive + pb.t_obs),),
                           committed=True)
         return Done(Outcome(itinerary=taken, complete=complete, replans=0, collisions=0))
