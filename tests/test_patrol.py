@@ -491,19 +491,13 @@ def test_a_target_the_plan_reaches_after_a_long_transient_is_not_stale_before_it
     assert neg.stale_plans == 1 and neg.stale_reason[0] == k
 
 
-def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_observe_it_soonest() -> None:
-    """Plans that disagree with equal digests (each vehicle's leaves target 0 to the other, as after a healed cut
-    when their observations differed): no re-plan is installed here, so only the stale check's rescue can send a
-    vehicle; the one that can complete a visit first goes, once, and the other never doubles it."""
-    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+def _each_leaving_target_0_to_the_other(pb: Problem) -> dict[int, PatrolNegotiator]:
+    """Vehicles 1 and 2 whose plans disagree with equal digests: each leaves target 0 to the other; no re-plan comes."""
     from agentd.planning.patrol import Group, PatrolPlan, _phases
-
-    pb = paper_problem(4)
-    k, rest = 0, tuple(range(1, pb.n))
 
     def plan(on_k: int, on_rest: int) -> PatrolPlan:
         groups = []
-        for route, vid in (((k,), on_k), (rest, on_rest)):
+        for route, vid in (((0,), on_k), (tuple(range(1, pb.n)), on_rest)):
             phase, cycle = _phases(pb, route)
             groups.append(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(vid,), origin=0))
         return PatrolPlan(groups=tuple(groups), predicted=0.0)
@@ -512,6 +506,18 @@ def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_ob
     for vid in (1, 2):
         negs[vid] = PatrolNegotiator(pb, vid, builder=None)  # builder=None: the re-plans they ask for never come
         negs[vid].install(plan(on_k=3 - vid, on_rest=vid), ("disagreeing", vid))
+    return negs
+
+
+def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_observe_it_soonest() -> None:
+    """Plans that disagree with equal digests (each vehicle's leaves target 0 to the other, as after a healed cut
+    when their observations differed): no re-plan is installed here, so only the stale check's rescue can send a
+    vehicle; the one that can complete a visit first goes, once, and the other never doubles it."""
+    from agentd.negotiation.patrol import STALE_FACTOR, STALE_SLACK_STEPS
+
+    pb = paper_problem(4)
+    k = 0
+    negs = _each_leaving_target_0_to_the_other(pb)
     flyers = {vid: _Flyer(vid, pb.homes[vid]) for vid in negs}
     seen = [0] * pb.n
     went: list[tuple[int, int, int]] = []  # (vehicle, step taken, completion) of each commitment to k
@@ -541,3 +547,25 @@ def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_ob
     bound = max(STALE_FACTOR * gap, gap + STALE_SLACK_STEPS) + max(max(row) for row in pb.leg_steps) + pb.t_obs + 2
     visits = [done for _, _, done in spans]
     assert max(b - a for a, b in zip(visits, visits[1:])) <= bound, (visits, bound)
+
+
+def test_a_vehicle_back_from_missed_epochs_hears_the_fleet_before_it_rescues_a_stale_target() -> None:
+    """Thawed after a freeze, a vehicle's view is old (news still queued): it re-plans at once, rescues 2 epochs on."""
+    from agentd.negotiation.patrol import RESUME_QUIET_EPOCHS
+
+    pb = paper_problem(4)
+    neg = _each_leaving_target_0_to_the_other(pb)[1]
+    alone = frozenset({1})
+
+    def epoch(now: int) -> bool:
+        sit = VehicleSituation(vehicle=1, position=pb.homes[1], fuel=100.0)
+        taking = neg.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=[0] * pb.n, alive=alone)
+        neg.on_proposals([], alive=alone)
+        return taking.proposal.taking and taking.proposal.itinerary.visits[-1].target == 0
+
+    epoch(1)
+    back = 400  # far past target 0's stale point: frozen all that time
+    assert not epoch(back) and neg.stale_plans == 1 and neg.rescues == 0  # stale, planning again; no rescue yet
+    for now in range(back + 1, back + RESUME_QUIET_EPOCHS):
+        assert not epoch(now) and neg.rescues == 0
+    assert epoch(back + RESUME_QUIET_EPOCHS) and neg.rescues == 1  # still stale once it has heard the fleet: go

@@ -64,6 +64,7 @@ HELD_LATE_STEPS = 120
 REJOIN_WAIT_EPOCHS = 3  # a peer back in sight: take nothing new until its proposal arrived, at most this long
 DISAGREE_EPOCHS = 3  # a peer announcing another plan this many epochs in a row: plan again together
 DISAGREE_REPLAN_EPOCHS = 10  # ... at most once per this many epochs
+RESUME_QUIET_EPOCHS = 2  # back from missed epochs (a freeze, a stall): no stale-target rescue for this many
 
 
 class State(enum.Enum):
@@ -159,6 +160,7 @@ class PatrolNegotiator:
         self._views: Mapping[int, VehicleSituation] = {}  # what I know of each peer's situation (the last epoch)
         self._pool: frozenset[int] = frozenset()  # the members of the last epoch (in sight or within their grace)
         self._rescue: tuple[int, int] | None = None  # a stale target I fly to first, and its last observation then
+        self._quiet_until = 0  # no rescue before this epoch (I missed epochs; my knowledge is catching up)
         self.rescues = 0  # stale targets I flew to first, as the member that could observe them soonest
         self.rescue_of: tuple[int, int] | None = None  # the last one: target, steps unobserved (for the driver's log)
 
@@ -403,8 +405,14 @@ class PatrolNegotiator:
         the member with the earliest completion (its committed visit first,
         then the leg; the lower id on a tie) takes it at once. Every vehicle
         computes the same choice from the same starts; if two choose
-        themselves, the ordinary claim rules leave the target to one.
+        themselves, the ordinary claim rules leave the target to one. A vehicle
+        back from missed epochs (frozen, stalled) takes nothing up for
+        ``RESUME_QUIET_EPOCHS``: its stale view may only be news still queued
+        (a vehicle thawed after 15 s saw the busiest target stale and flew to
+        it, though a peer had just observed it).
         """
+        if self._epoch < self._quiet_until:
+            return  # back from missed epochs: what looks stale may only be news not processed yet
         pool = sorted({self.vehicle} | {v for v in self._pool if v in self.problem.homes})
         best = min(pool, key=lambda v: (self._eta(v, k, now), v))
         if best != self.vehicle or (self._rescue is not None and self._rescue[0] == k):
@@ -453,6 +461,8 @@ class PatrolNegotiator:
         if situation.vehicle != self.vehicle:
             raise PlanningError(f"situation of vehicle {situation.vehicle} given to negotiator {self.vehicle}")
         self.state = State.AWAIT_PROPOSALS
+        if 0 <= self._epoch < epoch - 1:  # I missed epochs (frozen, stalled): hear what queued up before a rescue
+            self._quiet_until = epoch + RESUME_QUIET_EPOCHS
         self._epoch, self._now, self._situation = epoch, now, situation
         in_sight = alive if alive is not None else frozenset(self.problem.homes)
         self._views = peers or {}
