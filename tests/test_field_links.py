@@ -145,10 +145,6 @@ def test_10_percent_loss_and_50_ms(links: tuple[Netns, Fleet]) -> None:
     check_window(fleet)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "issue 8, open: in about 1 of 5 module runs a busy target (tower in CI, market here) stays unobserved for the "
-    "whole window after the heal although every daemon's stale check fires (patrol.plan_stale idle_steps=194..258, "
-    "planned gap 5): the re-plan does not bring a vehicle to it"))
 def test_partition_2_2_then_heal(links: tuple[Netns, Fleet]) -> None:
     """Each half keeps observing on its own; after the heal, no double commitment once the halves have met."""
     net, fleet = links
@@ -172,6 +168,17 @@ def test_partition_2_2_then_heal(links: tuple[Netns, Fleet]) -> None:
         time.sleep(0.25)
     # once the halves hear each other, 2 epochs settle who keeps what: no double commitment may start after that
     merged_by = fleet.mission_time() + 2 * epoch_s
+    # and they know what the other half observed during the cut (peers' states carry it), not only once every
+    # target has been observed again: every daemon names the same last observation for each target, bar one
+    # made in the last few seconds (its message may still be on its way)
+    time.sleep(2.0)  # a few states each way
+    st = statuses(fleet)
+    now = fleet.mission_time()
+    for tid in load_mission(MISSION).targets:
+        known = {vid: s["last_observed"].get(tid.id) for vid, s in st.items()}
+        newest = max((t for t in known.values() if t is not None), default=None)
+        if newest is not None and now - newest > 5 * SPEEDUP:
+            assert set(known.values()) == {newest}, f"{tid.id}: the halves still disagree on its last observation: {known}"
     check_window(fleet, doubles_after=merged_by)
 
 

@@ -624,6 +624,14 @@ class Agent(Inbound, Catchup):
         out.update({f"verifier_{k}": v for k, v in getattr(self.verifier, "counters", {}).items()})
         return out
 
+    def _last_observed(self) -> dict[str, float | None]:
+        """Per target id, the mission time of its last observation this vehicle knows of (None: none since it began)."""
+        b = self.beliefs
+        if b.problem is None or b.mission is None:
+            return {}
+        step = b.mission.step_s
+        return {tid: s * step if s else None for tid, s in zip(b.problem.ids, b.seen())}
+
     def status(self) -> dict[str, Any]:
         b = self.beliefs
         it = b.itinerary
@@ -645,6 +653,7 @@ class Agent(Inbound, Catchup):
             "itinerary": [[ids[v.target], v.done * (b.mission.step_s if b.mission else 1.0)] for v in (it.visits if it else ())],
             "mavlink_mission": [[i.x, i.y, i.z, i.param1] for i in leg.items if i.command == MAV_CMD_NAV_WAYPOINT] if leg else [],
             "mavlink_target": leg.target if leg else None,
+            "last_observed": self._last_observed(),
             "peers_alive": sorted(b.alive_peers(self.clock.now())),
             "plan_members": sorted(self.plan_members()),
             "links": self.links.snapshot(self.clock.now()),
