@@ -188,16 +188,27 @@ def test_closed_transport_refuses_and_late_samples_are_ignored():
 def test_overflow_is_bounded_and_counted():
     async def main():
         a, b = await mesh(2)
-        b.max_pending = 5
-        got = []
-        b.subscribe(K.obs(), lambda k, p: got.append(p))
-        await propagated(a, b)
-        for i in range(200):  # publish without yielding: b's loop cannot drain meanwhile
-            await a.publish(K.obs(1), b"x")
-        t0 = time.monotonic()  # block the loop until every sample has reached the transport on Zenoh threads
-        while b._pending + b.counters["overflow_dropped"] < 200 and time.monotonic() - t0 < 5.0:
-            time.sleep(0.01)
-        await until(lambda: len(got) + b.counters["overflow_dropped"] == 200, 3.0)
-        assert b.counters["overflow_dropped"] > 0 and len(got) >= 5
-        await close_all([a, b])
+        try:
+            b.max_pending = 5
+            got = []
+            b.subscribe(K.obs(), lambda k, p: got.append(p))
+            await propagated(a, b)
+            before = b.counters["samples_in"]  # the probe that showed the subscription had propagated
+            for i in range(200):  # publish without yielding: b's loop cannot drain meanwhile
+                await a.publish(K.obs(1), b"x")
+            # Block the loop while the samples reach b on Zenoh threads: all 200, or as many as Zenoh's own
+            # congestion control let through the burst (it may drop some on a loaded machine), when no more come.
+            t0 = last = time.monotonic()
+            seen = 0
+            while seen < 200 and time.monotonic() - last < 0.5 and time.monotonic() - t0 < 5.0:
+                time.sleep(0.01)
+                if b.counters["samples_in"] - before != seen:
+                    seen, last = b.counters["samples_in"] - before, time.monotonic()
+            assert seen > b.max_pending, f"only {seen} of 200 samples reached the subscriber"
+            assert b._pending <= b.max_pending
+            # every sample that arrived is delivered or counted dropped, none lost silently
+            await until(lambda: len(got) + b.counters["overflow_dropped"] == b.counters["samples_in"] - before, 3.0)
+            assert b.counters["overflow_dropped"] > 0 and len(got) >= b.max_pending
+        finally:  # an open session's callback thread would keep the interpreter from exiting
+            await close_all([a, b])
     run(main())

@@ -29,6 +29,7 @@ LivelinessHandler = Callable[[str, bool], None]
 
 COUNTERS = (
     "published",  # payloads handed to the network
+    "samples_in",  # samples that reached this transport from the network (Zenoh: on its threads, before the loop)
     "delivered",  # samples handed to subscriber handlers
     "handler_errors",  # exceptions raised by subscriber/liveliness/queryable handlers
     "overflow_dropped",  # samples dropped because the loop had too many pending

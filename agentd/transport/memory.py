@@ -168,6 +168,7 @@ class MemoryTransport:
         handler = self._handlers.get(id(sub))
         if self.closed or sub.closed or handler is None:
             return
+        self.counters["samples_in"] += 1  # no queue in memory: every sample that arrives is delivered
         self.counters["delivered"] += 1
         run_handler(self.counters, "subscriber", key, handler, key, payload)
 

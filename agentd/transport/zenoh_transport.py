@@ -135,9 +135,14 @@ class ZenohTransport:
 
     # --- from Zenoh threads to the loop ---
 
-    def _post(self, fn: Callable[..., None], *args: Any) -> bool:
-        """Queue ``fn(*args)`` on the loop (called on a Zenoh thread); False if it could not be."""
+    def _post(self, fn: Callable[..., None], *args: Any, tally: str | None = None) -> bool:
+        """Queue ``fn(*args)`` on the loop (called on a Zenoh thread); False if it could not be.
+
+        ``tally``: a counter to count this arrival in, under the same lock (Zenoh calls back on several threads).
+        """
         with self._lock:
+            if tally is not None:
+                self.counters[tally] += 1
             if self._pending >= self.max_pending:
                 self.counters["overflow_dropped"] += 1
                 return False
@@ -199,7 +204,8 @@ class ZenohTransport:
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
             if sample.kind == zenoh.SampleKind.PUT:
-                self._post(deliver, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic())
+                self._post(deliver, str(sample.key_expr), sample.payload.to_bytes(), time.monotonic(),
+                           tally="samples_in")  # = delivered + overflow_dropped + pending + closed
 
         sub = self._zcall(lambda: self.session.declare_subscriber(keyexpr, zenoh.handlers.Callback(on_sample)))
         decl = self._declared("subscriber", keyexpr, sub)
