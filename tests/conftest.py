@@ -3,9 +3,19 @@
 Hypothesis draws its examples from a fixed seed per test (``derandomize``) and
 keeps no example database, so a run is the same on every machine and every
 commit: a property test that fails in CI fails here too, with the same example.
+
+A run never hangs at exit: a Zenoh session a failed test left open keeps a
+non-daemon callback thread alive, and the interpreter would wait for it forever
+after printing the summary (a CI run would then time out instead of failing).
+Once pytest has reported, such threads are named and the process exits with
+pytest's status.
 """
 
 from __future__ import annotations
+
+import os
+import sys
+import threading
 
 import pytest
 from hypothesis import settings
@@ -20,3 +30,23 @@ from sitl.batch.scenarios import paper_mission
 @pytest.fixture
 def paper_problem() -> Problem:
     return Problem(paper_mission(0), FreeSpace())
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_EXIT] = int(exitstatus)
+
+
+_EXIT = pytest.StashKey[int]()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    left = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    if not left:
+        return
+    names = ", ".join(sorted({t.name for t in left}))
+    sys.stdout.flush()
+    sys.stderr.write(f"conftest: {len(left)} non-daemon thread(s) still running ({names}): a session or task a test "
+                     "left open; exiting with pytest's status instead of waiting for them\n")
+    sys.stderr.flush()
+    os._exit(config.stash.get(_EXIT, 1))
