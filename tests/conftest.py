@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+from concurrent.futures import thread as futures_thread
 
 import pytest
 from hypothesis import settings
@@ -41,7 +42,9 @@ _EXIT = pytest.StashKey[int]()
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config: pytest.Config) -> None:
-    left = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    pooled = set(getattr(futures_thread, "_threads_queues", {}))  # executor workers: shutdown joins them cleanly
+    left = [t for t in threading.enumerate()
+            if t is not threading.main_thread() and t.is_alive() and not t.daemon and t not in pooled]
     if not left:
         return
     names = ", ".join(sorted({t.name for t in left}))
