@@ -214,6 +214,36 @@ def test_a_vehicle_sent_home_flies_around_the_no_fly_zone_on_its_layer(tmp_path:
     asyncio.run(asyncio.wait_for(go(), 30.0))
 
 
+def test_a_commitment_observed_while_its_epoch_awaited_proposals_is_not_started_again(tmp_path: Path) -> None:
+    """The epoch keeps the visit it began with; if that visit was observed meanwhile, it is done, not flown again."""
+    from agentd.planning.itinerary import Itinerary, Visit
+
+    verifier = Verifier(load_verify_keys(generate_keypair(tmp_path / "keys")[1]), fleet="demo")
+
+    async def go() -> None:
+        agent, store = _agent(tmp_path, MemoryHub(), verifier, FakeAutopilot())
+        try:
+            mission = load_mission(EXAMPLE)
+            agent._accept(mission.revision, mission)
+            b = agent.beliefs
+            b.position = HOME
+            for observed_meanwhile in (False, True):
+                visit = Visit(target=2, arrive=agent.now_step() + 5, done=agent.now_step() + 7)
+                agent._set_itinerary(Itinerary(vehicle=1, visits=(visit,), committed=True))
+                assert agent.situation().committed == visit
+                agent._negotiated_from = agent.situation().committed  # what negotiate() records as the epoch begins
+                if observed_meanwhile:  # the observation completes while the proposals are awaited
+                    agent._observed(b.problem.ids[2], agent.clock.now())
+                await agent.enable(Itinerary(vehicle=1, visits=(visit,), committed=True))  # the epoch kept it
+                committed = b.itinerary is not None and b.itinerary.committed
+                assert committed is not observed_meanwhile, (observed_meanwhile, b.itinerary)
+            await asyncio.sleep(0)  # the announcement task
+        finally:
+            store.close()
+
+    asyncio.run(asyncio.wait_for(go(), 10.0))
+
+
 # --- the declared views: what the intentions and the handlers use of the agent, and that Agent has it ---
 
 def _members(protocol: type) -> set[str]:

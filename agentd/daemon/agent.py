@@ -44,7 +44,7 @@ from agentd.errors import MissionError
 from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
 from agentd.negotiation import Negotiator, Outcome, Proposal, make_negotiator
-from agentd.planning.itinerary import Itinerary, VehicleSituation
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 from agentd.security import ReplayGuard, SigningKey, Verifier, identity_problem
 from agentd.store import StateStore
 from agentd.timing import TimingMonitor
@@ -117,6 +117,7 @@ class Agent(Inbound, Catchup):
         self._mission_issued_at: float | None = None  # when the GCS signed the mission (None: from a file)
         self._last_catchup: dict[str, float] = {}
         self._published: wire.VehicleState | None = None  # my last published state
+        self._negotiated_from: Visit | None = None  # the committed visit the running epoch began with
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -456,8 +457,10 @@ class Agent(Inbound, Catchup):
     async def negotiate(self, reaction: Reaction, deadline: float) -> Outcome:
         b = self.beliefs
         assert b.problem is not None and b.mission is not None
+        situation = self.situation()
+        self._negotiated_from = situation.committed  # what the epoch may keep (see ``enable``)
         return await self.driver.negotiate(
-            epoch=b.epoch, now=self.now_step(), situation=self.situation(), previous=b.itinerary,
+            epoch=b.epoch, now=self.now_step(), situation=situation, previous=b.itinerary,
             last_obs=list(b.last_obs), unobserved=b.idle_since, alive=self.patrolling_peers(),
             members=self.plan_members(),
             problem=b.problem, goal=b.goal, library=self.library,
@@ -540,8 +543,21 @@ class Agent(Inbound, Catchup):
             await self._publish_proposal(Proposal(vehicle=self.vid, epoch=b.epoch, round=rnd, itinerary=empty))
 
     async def enable(self, it: Itinerary) -> None:
-        """Adopt the agreed itinerary and fly its committed visit (or stop where it is, if the epoch released it)."""
+        """Adopt the agreed itinerary and fly its committed visit (or stop where it is, if the epoch released it).
+
+        An epoch decides from the situation at its start: a commitment it kept
+        may have been observed, and so ended, while the proposals were awaited
+        (a long wait on a slow link). That visit is done; adopting it again
+        started it anew, and a vehicle re-observed the target it sat on epoch
+        after epoch (at 100 ms one way, three times in a row, missing its
+        slots: a 181 s gap on its route).
+        """
         b = self.beliefs
+        kept, self._negotiated_from = self._negotiated_from, None
+        if it.committed and it.visits and kept is not None and it.visits[0] == kept:
+            current = b.itinerary
+            if current is None or not current.committed or not current.visits or current.visits[0] != kept:
+                it = Itinerary(vehicle=self.vid, visits=it.visits[1:])
         was = self._committed_id(b.itinerary)
         self._set_itinerary(it)
         if was is not None and not it.committed and self.flight.leg is not None and self.flight.observing is None:
