@@ -531,6 +531,7 @@ def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_ob
                               alive=frozenset({1, 2}), peers={3 - vid: sits[3 - vid]}) for vid, n in negs.items()}
         if stale_at is None and any(n.stale_plans for n in negs.values()):
             stale_at = now
+            busy_until = {vid: f.committed.done if f.committed else now for vid, f in flyers.items()}
         for vid, n in negs.items():
             out = n.on_proposals([sends[3 - vid].proposal], alive=frozenset({1, 2})).outcome
             if out.itinerary.committed and flyers[vid].committed is None and out.itinerary.visits[0].target == k:
@@ -538,7 +539,8 @@ def test_a_stale_target_no_plan_serves_is_flown_to_by_the_one_member_that_can_ob
             flyers[vid].decided(out)
     assert stale_at is not None, "the plans left target 0 to nobody: it must go stale"
     assert went, "nobody flew to the stale target"
-    assert went[0][1] <= stale_at + 2, (went[0], stale_at)  # at once, not after another plan
+    # at once (after the commitment the rescuer was flying, if any), not after another plan
+    assert went[0][1] <= max(stale_at, busy_until[went[0][0]]) + 2, (went[0], stale_at, busy_until)
     # the plans never heal here, so the target goes stale again after each visit: each time one vehicle goes
     assert sum(n.rescues for n in negs.values()) == len(went) > 1, ([n.rescues for n in negs.values()], went)
     spans = sorted((t, done, vid) for vid, t, done in went)
@@ -569,3 +571,34 @@ def test_a_vehicle_back_from_missed_epochs_hears_the_fleet_before_it_rescues_a_s
     for now in range(back + 1, back + RESUME_QUIET_EPOCHS):
         assert not epoch(now) and neg.rescues == 0
     assert epoch(back + RESUME_QUIET_EPOCHS) and neg.rescues == 1  # still stale once it has heard the fleet: go
+
+
+def test_a_vehicle_alone_on_its_route_and_late_flies_on_at_once_instead_of_waiting_for_its_schedule() -> None:
+    """Real flight runs late (uploads, turns, a slow link); with no peer on the route to keep spacing with, waiting
+    out most of a cycle for the next scheduled time only leaves the route's targets unobserved longer."""
+    from agentd.planning.patrol import Group, PatrolPlan, _phases
+
+    pb = paper_problem(4)
+    route = (0, 1, 2)
+    phase, cycle = _phases(pb, route)
+    neg = PatrolNegotiator(pb, 1, builder=None, slack=2)
+    neg.install(PatrolPlan(groups=(Group(route=route, phase=tuple(phase), cycle=cycle, vehicles=(1,), origin=0),),
+                           predicted=0.0), ("alone",))
+    flyer, alone, late_by = _Flyer(1, pb.homes[1]), frozenset({1}), cycle // 2
+    taken: list[tuple[int, int, int]] = []  # (step taken, target, completion)
+    delayed = False
+    for now in range(1, 4 * cycle):
+        sit = flyer.situation(pb, now)
+        neg.begin(epoch=now, now=now, situation=sit, previous=None, last_obs=[0] * pb.n, alive=alone)
+        out = neg.on_proposals([], alive=alone).outcome
+        if out.itinerary.committed and flyer.committed is None:
+            v = out.itinerary.visits[0]
+            if len(taken) == 1 and not delayed:  # the second visit arrives half a cycle late
+                v, delayed = Visit(target=v.target, arrive=v.arrive + late_by, done=v.done + late_by), True
+            flyer.committed = v
+            taken.append((now, v.target, v.done))
+            if delayed and len(taken) == 3:
+                break
+    assert len(taken) == 3, taken
+    # the next visit is taken as soon as the late one is over (the epoch after), not most of a cycle later
+    assert taken[2][0] - taken[1][2] <= 1, (taken, cycle)

@@ -507,7 +507,12 @@ class PatrolNegotiator:
             k = nxt[1]
             travel = 0 if start.at == k else (self.problem.leg_steps[start.at][k] if start.at is not None
                                               else start.steps_to[k])
-            if nxt[2] - (start.ready + travel + self.problem.t_obs) > period:  # would wait over a slot period: rejoin
+            soonest = start.ready + travel + self.problem.t_obs
+            if slot is not None and len(slot[0].vehicles) == 1 and nxt[2] > soonest + self.slack:
+                # alone on my route, late for its schedule: no peer's spacing to keep, so fly on now rather
+                # than wait out most of a cycle for the next scheduled time (the route's targets gain nothing)
+                nxt = (nxt[0], k, soonest)
+            elif nxt[2] - soonest > period:  # would wait over a slot period: rejoin
                 nxt = next_visit(self.problem, self.plan, start, after=None, slack=self.slack)
         return nxt
 
