@@ -391,9 +391,7 @@ class PatrolNegotiator:
         if vid == self.vehicle and self._situation is not None and (view is None or self._situation.committed):
             view = self._situation
         start = self._start(vid, now, view)
-        travel = 0 if start.at == k else (self.problem.leg_steps[start.at][k] if start.at is not None
-                                          else start.steps_to[k])
-        return start.ready + travel + self.problem.t_obs
+        return start.ready + self._leg(start, k) + self.problem.t_obs
 
     def _take_up(self, k: int, now: int, last_obs: Sequence[int]) -> None:
         """A stale target: the member that can observe it soonest flies there first, whatever the plans say.
@@ -487,11 +485,14 @@ class PatrolNegotiator:
         return Send(Proposal(vehicle=self.vehicle, epoch=epoch, round=1, itinerary=mine, taking=taking,
                              plan=self.plan_digest))
 
-    def _travel(self, situation: VehicleSituation, k: int) -> int:
-        start = self._start(self.vehicle, self._now, situation)
+    def _leg(self, start: Start, k: int) -> int:
+        """Steps from ``start`` to target ``k`` (0 if it sits on it)."""
         if start.at == k:
             return 0
         return self.problem.leg_steps[start.at][k] if start.at is not None else start.steps_to[k]
+
+    def _travel(self, situation: VehicleSituation, k: int) -> int:
+        return self._leg(self._start(self.vehicle, self._now, situation), k)
 
     def _upcoming(self, now: int, situation: VehicleSituation) -> tuple[int, int, int] | None:
         if self.plan is None:
@@ -505,9 +506,7 @@ class PatrolNegotiator:
             slot = self.plan.slot(self.vehicle)
             period = slot[0].cycle / len(slot[0].vehicles) if slot else 0
             k = nxt[1]
-            travel = 0 if start.at == k else (self.problem.leg_steps[start.at][k] if start.at is not None
-                                              else start.steps_to[k])
-            soonest = start.ready + travel + self.problem.t_obs
+            soonest = start.ready + self._leg(start, k) + self.problem.t_obs
             if slot is not None and len(slot[0].vehicles) == 1 and nxt[2] > soonest + self.slack:
                 # alone on my route, late for its schedule: no peer's spacing to keep, so fly on now rather
                 # than wait out most of a cycle for the next scheduled time (the route's targets gain nothing)
