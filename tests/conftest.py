@@ -33,11 +33,11 @@ def paper_problem() -> Problem:
     return Problem(paper_mission(0), FreeSpace())
 
 
+_EXIT = pytest.StashKey[int]()  # pytest's exit status, kept for the exit below
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     session.config.stash[_EXIT] = int(exitstatus)
-
-
-_EXIT = pytest.StashKey[int]()
 
 
 @pytest.hookimpl(trylast=True)
