@@ -24,6 +24,7 @@ its own rule for whether such a command still applies.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import logging
 import os
 from collections.abc import Iterable, Mapping
@@ -34,12 +35,13 @@ from typing import TYPE_CHECKING, Any
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey, X25519PublicKey
 
 from agentd.errors import MissionError
 from agentd.ratelimit import RateLimiter
-from agentd.wire import (PEER_SIGNED_TYPES, SIGNED_TYPES, Command, Envelope, Message, MessageRejected, MissionOffer,
-                         Observation, Proposal, SignedMessage, StatusReply, VehicleState, canonical, decode_envelope,
-                         envelope_bytes, from_body, to_body)
+from agentd.wire import (KX_BYTES, PEER_SIGNED_TYPES, SIGNED_TYPES, TAG_BYTES, Command, Envelope, Message,
+                         MessageRejected, MissionOffer, Observation, Proposal, SignedMessage, StatusReply, VehicleState,
+                         canonical, decode_envelope, envelope_bytes, from_body, tag_bytes, to_body)
 
 if TYPE_CHECKING:
     from agentd.model.mission import Mission
@@ -274,13 +276,93 @@ PEER_REJECTIONS = ("unsigned", "wrong_key", "bad_signature", "replayed")
 MAX_AGE_WALL_S = 60.0  # a signed peer message older than this (wall seconds) is a replay, not a slow link
 
 
-def sign_peer(message: Message, key: SigningKey) -> bytes:
-    """A vehicle's own message (proposal, state, observation, status reply, constraint set), signed with its key."""
+def sign_peer(message: Message, key: SigningKey, links: LinkKeys | None = None) -> bytes:
+    """A vehicle's own message (proposal, state, observation, status reply, constraint set), signed with its key;
+    with ``links``, also tagged for every peer it holds a link key with (``LinkKeys``)."""
     if message.TYPE not in PEER_SIGNED_TYPES:
         raise ValueError(f"{message.TYPE} is not a vehicle's message")
     body = to_body(message)
     sig = key.private.sign(canonical(message.TYPE, body))
-    return envelope_bytes(message.TYPE, body, getattr(message, "vehicle"), sig=sig, key=key.id)
+    tags = links.tags(tag_bytes(message.TYPE, body)) if links is not None else None
+    return envelope_bytes(message.TYPE, body, getattr(message, "vehicle"), sig=sig, key=key.id, tags=tags)
+
+
+# --- link keys: one Ed25519 check per peer and process, then keyed BLAKE2b per message --------------------------
+
+_LINK_PERSON = b"agentd-link-v1"  # BLAKE2b personalisation (<= 16 bytes): a pair key
+_TAG_PERSON = b"agentd-tag-v1"  # ... and a message tag, so neither can stand for the other
+
+
+class LinkKeys:
+    """Pairwise link keys between vehicles, and the per-recipient tags a peer checks instead of the signature.
+
+    Why: an Ed25519 check costs 120-220 us on these machines and a daemon checked one for every peer message:
+    at 16 vehicles, 40% of its event loop's time went to ``verify``. A keyed BLAKE2b tag costs about 1 us.
+
+    How: each daemon draws an X25519 key pair when it starts (never stored: a restart draws a new one) and
+    announces the public half in its states (``VehicleState.kx``), which its Ed25519 key signs. For a pair of
+    vehicles both derive ``K = BLAKE2b(X25519(own private, peer public) | fleet | lo id | hi id | lo public |
+    hi public)`` (lo/hi: the two vehicles in ascending id order). A message from i carries, for each peer j it
+    holds a key with, ``BLAKE2b-128(key=K, i | j | canonical(type, body))``: only i and j can make it, it names
+    its direction (j cannot pass i's tag off as its own) and it covers the body the signature covers (packed
+    as it goes on the wire, ``wire.tag_bytes``: no sorting, so checking one costs a msgpack pack and a hash).
+
+    Every message stays signed too, so the GCS and a peer without the pair key yet (just started, or i
+    restarted and drew a new key) check the signature as before; a receiver whose tag checks out skips it.
+    A tag is never weaker than the signature beside it: forging either needs a private key. The replay
+    guard works on the body as before.
+    """
+
+    def __init__(self, vehicle: int, fleet: str, private: X25519PrivateKey | None = None) -> None:
+        self.vehicle, self.fleet = vehicle, fleet
+        self._private = private if private is not None else X25519PrivateKey.generate()
+        self.public: bytes = self._private.public_key().public_bytes(serialization.Encoding.Raw,
+                                                                      serialization.PublicFormat.Raw)
+        self._peer_public: dict[int, bytes] = {}
+        self._keys: dict[int, bytes] = {}
+
+    def learn(self, peer: int, public: bytes) -> bool:
+        """Take ``peer``'s link key from its *verified* state; True if it is new (the pair key is derived anew).
+
+        ValueError for a key that yields no shared secret (a low-order point: all-zero X25519 output).
+        """
+        if len(public) != KX_BYTES:
+            raise ValueError(f"a link key is {KX_BYTES} bytes, got {len(public)}")
+        if peer == self.vehicle or self._peer_public.get(peer) == public:
+            return False
+        shared = self._private.exchange(X25519PublicKey.from_public_bytes(public))  # ValueError if all-zero
+        lo, hi = sorted(((self.vehicle, self.public), (peer, public)))
+        material = b"".join((shared, self.fleet.encode(), lo[0].to_bytes(8, "big"), hi[0].to_bytes(8, "big"),
+                             lo[1], hi[1]))
+        self._keys[peer] = hashlib.blake2b(material, digest_size=32, person=_LINK_PERSON).digest()
+        self._peer_public[peer] = public
+        return True
+
+    def forget(self, peer: int) -> None:
+        """Drop ``peer``'s key (it is no longer in the mission)."""
+        self._keys.pop(peer, None)
+        self._peer_public.pop(peer, None)
+
+    def peers(self) -> list[int]:
+        """The peers we hold a pair key with, ascending."""
+        return sorted(self._keys)
+
+    def _tag(self, key: bytes, sender: int, receiver: int, data: bytes) -> bytes:
+        head = sender.to_bytes(8, "big") + receiver.to_bytes(8, "big")
+        return hashlib.blake2b(head + data, key=key, digest_size=TAG_BYTES, person=_TAG_PERSON).digest()
+
+    def tags(self, data: bytes) -> dict[int, bytes]:
+        """Our tag on ``data`` (a message's ``wire.tag_bytes``) for every peer we hold a pair key with."""
+        return {peer: self._tag(key, self.vehicle, peer, data) for peer, key in sorted(self._keys.items())}
+
+    def check(self, sender: int, data: bytes, tags: Mapping[int, bytes] | None) -> bool | None:
+        """Does ``sender``'s tag for us cover ``data``? None when there is none we can check (no tag for us, or
+        no pair key with the sender yet); False when it does not (altered, or made with a key one side dropped)."""
+        key = self._keys.get(sender)
+        tag = tags.get(self.vehicle) if tags else None
+        if key is None or tag is None:
+            return None
+        return hmac.compare_digest(tag, self._tag(key, sender, self.vehicle, data))
 
 
 class PeerKeys:

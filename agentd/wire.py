@@ -31,7 +31,7 @@ from __future__ import annotations
 import functools
 import math
 import re
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, ClassVar, Literal, Mapping
 
 import msgpack  # type: ignore[import-untyped]
@@ -155,6 +155,9 @@ def _sender(v: Any) -> int | str:
 
 
 MAX_ECHO = 64  # peers echoed in one state
+KX_BYTES = 32  # a state's link key (X25519 public key)
+TAG_BYTES = 16  # one recipient's tag in an envelope's ``tags`` (keyed BLAKE2b)
+MAX_TAGS = 64  # recipients tagged in one envelope (as MAX_ECHO: the peers one vehicle hears)
 _PAIRS = (tuple, list)
 _NUMBERS = (int, float)  # exactly: a bool is not a number on the wire
 
@@ -291,12 +294,18 @@ class VehicleState:
     # Each target's last observation (step) the sender knows of, in the mission's target order, 0 for none: a
     # vehicle takes the later of its own and its peers', so the halves of a healed cut plan from equal knowledge.
     seen: tuple[int, ...] = ()
+    # Identity on: the sender's link key (X25519 public, 32 bytes) for this process's life. The state's signature
+    # vouches for it; each pair of vehicles derives a shared key from theirs and tags proposals with it
+    # (agentd.security.LinkKeys) instead of signing them. None with identity off.
+    kx: bytes | None = None
 
     def __post_init__(self) -> None:
         _int("vehicle", self.vehicle)
         _set(self, "t", _time("t", self.t))
         _set(self, "echo", _echo_in(self.echo))
         _set(self, "seen", _seen_in(self.seen))
+        if self.kx is not None and (type(self.kx) is not bytes or len(self.kx) != KX_BYTES):
+            raise ValueError(f"kx must be {KX_BYTES} bytes (an X25519 public key) or nil")
         if not isinstance(self.home_bound, bool):
             raise ValueError(f"home_bound must be a boolean, got {self.home_bound!r}")
         if self.revision is not None:
@@ -417,13 +426,30 @@ MESSAGE_TYPES: dict[str, type] = {
 
 @dataclass(frozen=True, kw_only=True)
 class Envelope:
-    """A decoded envelope; ``signed_bytes`` is what the signature must cover."""
+    """A decoded envelope.
+
+    ``tags``: per recipient vehicle id, a 16-byte tag under the pair's link key (``agentd.security.LinkKeys``)
+    over ``tagged_bytes``, when the sender tagged it. ``body``: the body map as received, from which
+    ``signed_bytes`` and ``tagged_bytes`` are made when first asked for (most receivers need only one).
+    """
 
     sender: int | str
     message: Message
     sig: bytes | None = None
     key: str | None = None
-    signed_bytes: bytes | None = None
+    tags: Mapping[int, bytes] | None = None
+    body: Any = field(default=None, repr=False, compare=False)
+
+    @functools.cached_property
+    def signed_bytes(self) -> bytes | None:
+        """What the signature covers: :func:`canonical` ``(type, body)`` (None when unsigned)."""
+        return canonical(self.message.TYPE, self.body) if self.sig is not None and self.body is not None else None
+
+    @functools.cached_property
+    def tagged_bytes(self) -> bytes | None:
+        """What each tag covers: msgpack of ``[type, body]``, the body's maps in the order they came (None
+        when untagged). The sender packs its body in that order, so no sorting is needed on either side."""
+        return tag_bytes(self.message.TYPE, self.body) if self.tags is not None and self.body is not None else None
 
 
 # --- codec ---
@@ -518,17 +544,25 @@ def canonical(type_: str, body: Mapping[str, Any]) -> bytes:
     return data
 
 
+def tag_bytes(type_: str, body: Mapping[str, Any]) -> bytes:
+    """The bytes a link-key tag covers: msgpack of ``[type, body]`` as the body goes on the wire (unsorted)."""
+    data: bytes = msgpack.packb([type_, body], use_bin_type=True)
+    return data
+
+
 def default_sender(msg: Message) -> int | str:
     """The ``from`` of a message: its vehicle when it has one, otherwise ``"gcs"``."""
     return getattr(msg, "vehicle", "gcs")
 
 
 def envelope_bytes(type_: str, body: Mapping[str, Any], sender: int | str, *, sig: bytes | None = None,
-                   key: str | None = None) -> bytes:
+                   key: str | None = None, tags: Mapping[int, bytes] | None = None) -> bytes:
     """Pack an envelope map; raise ValueError if it would be over MAX_PAYLOAD."""
     env: dict[str, Any] = {"v": SCHEMA_VERSION, "type": type_, "from": sender, "body": dict(body)}
     if sig is not None:
         env["sig"], env["key"] = sig, key
+    if tags:
+        env["tags"] = [[vid, tag] for vid, tag in tags.items()]  # a list: msgpack map keys are strings here
     data: bytes = msgpack.packb(env, use_bin_type=True)
     if len(data) > MAX_PAYLOAD:
         raise ValueError(f"{type_} message is {len(data)} bytes, over the {MAX_PAYLOAD}-byte limit")
@@ -559,7 +593,8 @@ def decode_envelope(payload: bytes) -> Envelope:
     if env["v"] != SCHEMA_VERSION:
         raise MessageRejected("bad_version", f"schema version {env['v']} is not supported (this is {SCHEMA_VERSION})")
     signed = "sig" in env or "key" in env
-    expected = {"v", "type", "from", "body"} | ({"sig", "key"} if signed else set())
+    tagged = "tags" in env
+    expected = {"v", "type", "from", "body"} | ({"sig", "key"} if signed else set()) | ({"tags"} if tagged else set())
     if set(env) != expected:
         missing = sorted(expected - set(env))
         extra = sorted(str(k) for k in set(env) - expected)
@@ -574,8 +609,9 @@ def decode_envelope(payload: bytes) -> Envelope:
     message = from_body(type_, env["body"])
     if hasattr(message, "vehicle") and message.vehicle != sender:
         raise MessageRejected("sender_mismatch", f"{type_} from {sender!r} claims vehicle {message.vehicle}")
+    tags = _tags_in(type_, env["tags"]) if tagged else None
     if not signed:
-        return Envelope(sender=sender, message=message)
+        return Envelope(sender=sender, message=message, tags=tags, body=env["body"] if tagged else None)
     if type_ not in SIGNED_TYPES | PEER_SIGNED_TYPES:
         raise MessageRejected("bad_envelope", f"{type_} messages are not signed, yet this one carries a signature")
     sig, key = env["sig"], env["key"]
@@ -585,7 +621,25 @@ def decode_envelope(payload: bytes) -> Envelope:
         key = _str("key", key)
     except ValueError as e:
         raise MessageRejected("bad_envelope", str(e)) from None
-    return Envelope(sender=sender, message=message, sig=sig, key=key, signed_bytes=canonical(type_, env["body"]))
+    return Envelope(sender=sender, message=message, sig=sig, key=key, tags=tags, body=env["body"])
+
+
+def _tags_in(type_: str, tags: Any) -> dict[int, bytes]:
+    """An envelope's ``tags``: 1 to MAX_TAGS ``[vehicle id, TAG_BYTES-byte tag]`` pairs, distinct ids, on a
+    vehicle's message."""
+    if type_ not in PEER_SIGNED_TYPES:
+        raise MessageRejected("bad_envelope", f"{type_} messages are not tagged, yet this one carries tags")
+    if type(tags) is not list or not 0 < len(tags) <= MAX_TAGS:
+        raise MessageRejected("bad_envelope", f"tags must be a list of 1 to {MAX_TAGS} [vehicle, tag] pairs")
+    out: dict[int, bytes] = {}
+    for i, pair in enumerate(tags):
+        if (type(pair) is not list or len(pair) != 2 or type(pair[0]) is not int or pair[0] < 0
+                or type(pair[1]) is not bytes or len(pair[1]) != TAG_BYTES):
+            raise MessageRejected("bad_envelope", f"tags[{i}] must be [vehicle id >= 0, {TAG_BYTES} bytes]")
+        if pair[0] in out:
+            raise MessageRejected("bad_envelope", f"tags name vehicle {pair[0]} twice")
+        out[pair[0]] = pair[1]
+    return out
 
 
 def decode(payload: bytes) -> Message:

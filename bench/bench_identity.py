@@ -4,13 +4,16 @@ Three measurements, each printed with the on/off ratio (the machine is shared
 and noisy: the ratio of figures taken side by side is what holds):
 
 1. **Per message** (the codec alone): ``wire.encode`` against
-   ``security.sign_peer`` (Ed25519 sign) and ``wire.decode_envelope`` against
-   the same plus ``PeerKeys.verify`` (Ed25519 verify), for a patrol proposal,
+   ``security.sign_peer`` (Ed25519 sign; "tagged": plus a link-key tag for
+   each of 3 peers) and ``wire.decode_envelope`` against the same plus
+   ``PeerKeys.verify`` (Ed25519 verify; "tagged": ``LinkKeys.check`` of our
+   tag instead, what a peer holding the pair key does), for a patrol proposal,
    a state echoing 3 peers and an observation. Median of interleaved blocks.
 2. **In the daemon's handler**: one real ``Agent`` (in process, the example
-   mission, with and without vehicle keys) takes pre-built peer states and
-   proposals through ``_on_state`` / ``_on_proposal``: decode, plausibility,
-   signature, replay guard, beliefs, inbox.
+   mission, with and without vehicle keys; "tagged": with keys, and vehicle
+   2's link key learnt) takes pre-built peer states and proposals through
+   ``_on_state`` / ``_on_proposal``: decode, plausibility, signature or tag,
+   replay guard, beliefs, inbox.
 3. **On the negotiation** (``--seconds`` > 0): a real 4-daemon fleet
    (bench_negotiation.fly: sitl + agentd processes, Zenoh on 127.0.0.1) flown
    with identity off and on, ``--rounds`` times each in alternating order; the
@@ -43,7 +46,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey  # noqa: E402
 
 from agentd import wire  # noqa: E402
-from agentd.security import PeerKeys, SigningKey, public_raw, sign_peer  # noqa: E402
+from agentd.security import LinkKeys, PeerKeys, SigningKey, public_raw, sign_peer  # noqa: E402
 from machine import machine  # noqa: E402  bench/machine.py (bench/ is a folder of scripts)
 
 RESULTS = ROOT / "bench" / "results"
@@ -85,19 +88,35 @@ def _interleaved(off: Callable[[], object], on: Callable[[], object], n: int) ->
             "ratio": round(on_us / off_us, 2)}
 
 
+def _linked() -> tuple[LinkKeys, LinkKeys]:
+    """Vehicle 2's link keys with 1, 3 and 4, and vehicle 1's with 2 (the reader of the tagged figures)."""
+    two, one = LinkKeys(2, "demo"), LinkKeys(1, "demo")
+    for v in (1, 3, 4):
+        two.learn(v, one.public if v == 1 else LinkKeys(v, "demo").public)
+    one.learn(2, two.public)
+    return two, one
+
+
 def per_message(n: int) -> dict[str, Any]:
     keys = _keys()
     mission_keys = PeerKeys({v: public_raw(k.public) for v, k in keys.items()})
+    two, one = _linked()
     out: dict[str, Any] = {}
     for name, msg in _messages().items():
-        plain, signed = wire.encode(msg), sign_peer(msg, keys[2])
+        plain, signed, tagged = wire.encode(msg), sign_peer(msg, keys[2]), sign_peer(msg, keys[2], two)
 
         def check() -> None:
             mission_keys.verify(wire.decode_envelope(signed))
 
-        out[name] = {"bytes_off": len(plain), "bytes_on": len(signed),
+        def check_tag() -> None:
+            env = wire.decode_envelope(tagged)
+            assert one.check(2, env.tagged_bytes, env.tags) is True  # type: ignore[arg-type]
+
+        out[name] = {"bytes_off": len(plain), "bytes_on": len(signed), "bytes_tagged": len(tagged),
                      "publish": _interleaved(lambda: wire.encode(msg), lambda: sign_peer(msg, keys[2]), n),
-                     "receive": _interleaved(lambda: wire.decode_envelope(plain), check, n)}
+                     "receive": _interleaved(lambda: wire.decode_envelope(plain), check, n),
+                     "publish_tagged": _interleaved(lambda: wire.encode(msg), lambda: sign_peer(msg, keys[2], two), n),
+                     "receive_tagged": _interleaved(lambda: wire.decode_envelope(plain), check_tag, n)}
     return out
 
 
@@ -125,18 +144,22 @@ def in_handler(n: int) -> dict[str, Any]:
 
     async def run(tmp: Path) -> dict[str, Any]:
         agents = {}
-        for tag, mission in (("off", plain_mission), ("on", keyed_mission)):
+        two, _ = _linked()
+        for tag, mission in (("off", plain_mission), ("on", keyed_mission), ("tagged", keyed_mission)):
             cfg = DaemonConfig(vehicle_id=1, fleet="demo", mission=mission, state_dir=tmp / tag, speedup=5.0,
                                clock_epoch=time.time() - 1000, deadline_s=2.0, planning_s=0.4)
             agent = Agent(cfg, transport=MemoryHub().transport(1), autopilot=Parked(),  # type: ignore[arg-type]
                           store=StateStore(cfg.state_dir), clock=FleetClock(epoch=cfg.clock_epoch, speedup=5.0),
                           network=timing_network(cfg), verifier=Verifier([], fleet="demo"), vehicle_key=keys[1])
             agent._accept(1, mission)
+            if tag == "tagged":
+                agent.link_keys.learn(2, two.public)  # type: ignore[union-attr]  # as from 2's first state
+                two.learn(1, agent.link_keys.public)  # type: ignore[union-attr]
             agents[tag] = agent
         results: dict[str, Any] = {}
         for name, handler, key in (("state", "_on_state", "uav/demo/v/2/state"),
                                    ("proposal", "_on_proposal", "uav/demo/v/2/proposal")):
-            figures: dict[str, list[float]] = {"off": [], "on": []}
+            figures: dict[str, list[float]] = {"off": [], "on": [], "tagged": []}
             for _ in range(BLOCKS):
                 for tag, agent in agents.items():
                     now = agent.clock.now()
@@ -145,7 +168,8 @@ def in_handler(n: int) -> dict[str, Any]:
                                                                     "epoch": int(now // 2),
                                                                     "itinerary": (wire.Visit(target="pier", eta=now + 30),)}))
                             for i in range(n)]
-                    payloads = [sign_peer(m, keys[2]) if tag == "on" else wire.encode(m) for m in msgs]
+                    payloads = [wire.encode(m) if tag == "off" else sign_peer(m, keys[2], two if tag == "tagged" else None)
+                                for m in msgs]
                     fn = getattr(agent, handler)
                     dropped = agent.counters["dropped_messages"]
                     t0 = time.perf_counter()
@@ -155,9 +179,11 @@ def in_handler(n: int) -> dict[str, Any]:
                     assert agent.counters["dropped_messages"] == dropped, agent.counters  # every one was taken
                     while not agent.queue.empty():
                         agent.queue.get_nowait()
-            off_us, on_us = statistics.median(figures["off"]), statistics.median(figures["on"])
+            off_us, on_us, tag_us = (statistics.median(figures[t]) for t in ("off", "on", "tagged"))
             results[name] = {"off_us": round(off_us, 2), "on_us": round(on_us, 2),
-                             "added_us": round(on_us - off_us, 2), "ratio": round(on_us / off_us, 2)}
+                             "added_us": round(on_us - off_us, 2), "ratio": round(on_us / off_us, 2),
+                             "tagged_us": round(tag_us, 2), "tagged_ratio": round(tag_us / off_us, 2),
+                             "tagged_over_signed": round(tag_us / on_us, 2)}
         for agent in agents.values():
             agent.store.close()
         return results
@@ -209,16 +235,19 @@ def main() -> int:
     args = p.parse_args()
     load = os.getloadavg()
     report: dict[str, Any] = {"per_message": per_message(args.n)}
-    print("per message (us, median of interleaved blocks; on = Ed25519 sign / decode + verify):")
+    print("per message (us, median of interleaved blocks; on = Ed25519 sign / decode + verify; "
+          "tagged = sign + 3 link-key tags / decode + our tag checked):")
     for name, r in report["per_message"].items():
-        for side in ("publish", "receive"):
+        for side in ("publish", "receive", "publish_tagged", "receive_tagged"):
             f = r[side]
-            print(f"  {name:12s} {side:8s} off {f['off_us']:7.2f}  on {f['on_us']:7.2f}  +{f['added_us']:6.2f}  "
-                  f"x{f['ratio']:.2f}   ({r['bytes_off']} -> {r['bytes_on']} B)")
+            size = r["bytes_tagged"] if side.endswith("tagged") else r["bytes_on"]
+            print(f"  {name:12s} {side:15s} off {f['off_us']:7.2f}  on {f['on_us']:7.2f}  +{f['added_us']:6.2f}  "
+                  f"x{f['ratio']:.2f}   ({r['bytes_off']} -> {size} B)")
     report["handler"] = in_handler(max(200, args.n // 4))
     print("through the agent's handler (us per message):")
     for name, f in report["handler"].items():
-        print(f"  {name:12s} off {f['off_us']:7.2f}  on {f['on_us']:7.2f}  +{f['added_us']:6.2f}  x{f['ratio']:.2f}")
+        print(f"  {name:12s} off {f['off_us']:7.2f}  signed {f['on_us']:7.2f} (x{f['ratio']:.2f})  "
+              f"tagged {f['tagged_us']:7.2f} (x{f['tagged_ratio']:.2f}; tagged/signed x{f['tagged_over_signed']:.2f})")
     if args.seconds > 0:
         report["fleet"] = fl = on_the_fleet(args.seconds, args.speedup, args.rounds)
         for r in fl["runs"]:

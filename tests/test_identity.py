@@ -26,6 +26,7 @@ from pathlib import Path
 import msgpack
 import pytest
 import yaml
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 
 from agentd import wire
 from agentd.clock import FleetClock
@@ -35,7 +36,7 @@ from agentd.daemon.config import DaemonConfig
 from agentd.errors import MissionError
 from agentd.model.mission import Mission
 from agentd.model.template import load_mission, mission_to_dict
-from agentd.security import (MAX_AGE_WALL_S, PeerKeys, ReplayGuard, SigningKey, Verifier, generate_keypair,
+from agentd.security import (MAX_AGE_WALL_S, LinkKeys, PeerKeys, ReplayGuard, SigningKey, Verifier, generate_keypair,
                              load_signing_key, public_raw, sign_peer)
 from agentd.store import StateStore
 from agentd.testing import MemoryHub, until
@@ -97,6 +98,61 @@ def test_peer_keys_tell_the_vehicle_that_signed_from_everyone_else(tmp_path: Pat
     assert wire.decode(sign_peer(msg, keys[2])) == msg
     with pytest.raises(ValueError):
         sign_peer(wire.StatusQuery(), keys[2])  # type: ignore[arg-type]
+
+
+def test_link_keys_give_each_pair_one_key_and_a_tag_only_that_pair_can_make() -> None:
+    one, two, three = LinkKeys(1, "demo"), LinkKeys(2, "demo"), LinkKeys(3, "demo")
+    assert one.check(2, b"x", {1: bytes(16)}) is None  # no pair key yet: nothing to check
+    assert one.learn(2, two.public) and two.learn(1, one.public) and three.learn(1, one.public)
+    assert not one.learn(2, two.public)  # the same key again: nothing new
+    one.learn(3, three.public)
+    data = wire.tag_bytes("proposal", wire.to_body(proposal(2, 10.0)))
+    tags = two.tags(data)
+    assert set(tags) == {1} and one.check(2, data, tags) is True
+    assert one.check(2, data + b"!", tags) is False  # another body
+    assert one.check(3, data, tags) is False  # vehicle 3 holds its own pair key with 1, not 2's
+    assert one.check(2, data, three.tags(data)) is False  # ... so it cannot make 2's tag
+    # the tag names its direction: 1's tag for 2 on the same bytes is not 2's tag for 1
+    assert one.tags(data)[2] != tags[1] and two.check(1, data, {2: tags[1]}) is False
+    assert one.check(2, data, None) is None and one.check(2, data, {5: tags[1]}) is None
+    # a restarted vehicle 2 draws a new key: its tags fail until we learn it (the signature still holds meanwhile)
+    two_again = LinkKeys(2, "demo")
+    two_again.learn(1, one.public)
+    assert one.check(2, data, two_again.tags(data)) is False
+    assert one.learn(2, two_again.public) and one.check(2, data, two_again.tags(data)) is True
+    # the same two key pairs in another fleet derive another pair key
+    x1, x2 = X25519PrivateKey.generate(), X25519PrivateKey.generate()
+    a, b = LinkKeys(1, "demo", x1), LinkKeys(2, "demo", x2)
+    a.learn(2, b.public)
+    b_other = LinkKeys(2, "other", x2)
+    b_other.learn(1, a.public)
+    assert b_other.public == b.public and a.check(2, data, b_other.tags(data)) is False
+    with pytest.raises(ValueError):
+        one.learn(4, bytes(32))  # a low-order point: no shared secret
+    with pytest.raises(ValueError):
+        one.learn(4, b"short")
+    one.forget(3)
+    assert one.peers() == [2]
+
+
+def test_a_tagged_message_still_carries_the_signature_every_other_reader_checks(tmp_path: Path) -> None:
+    keys = vehicle_keys(tmp_path, (1, 2))
+    mine = PeerKeys({v: public_raw(k.public) for v, k in keys.items()})
+    one, two = LinkKeys(1, "demo"), LinkKeys(2, "demo")
+    one.learn(2, two.public)
+    two.learn(1, one.public)
+    msg = state(2, 10.0, kx=two.public)
+    payload = sign_peer(msg, keys[2], two)
+    env = wire.decode_envelope(payload)
+    mine.verify(env)  # the GCS and a peer without the pair key check the signature as before
+    assert wire.decode(payload) == msg and env.tags is not None and set(env.tags) == {1}
+    assert one.check(2, env.tagged_bytes, env.tags) is True  # type: ignore[arg-type]
+    raw = msgpack.unpackb(payload)
+    raw["body"]["fuel"] = 1.0  # altered after tagging: neither the tag nor the signature holds
+    altered = wire.decode_envelope(msgpack.packb(raw, use_bin_type=True))
+    assert one.check(2, altered.tagged_bytes, altered.tags) is False  # type: ignore[arg-type]
+    with pytest.raises(wire.MessageRejected):
+        mine.verify(altered)
 
 
 def test_the_replay_guard_takes_only_newer_messages_per_sender_and_type() -> None:
@@ -200,6 +256,65 @@ def test_only_what_a_vehicle_signed_counts_and_a_token_alone_is_no_presence(tmp_
             assert agent.driver.trace.snapshot(last=1)["epochs"][0][1] == 0  # waited for no peer
             token2.close()
             ghost3.close()
+            assert c["loop_restarts"] == 0
+        finally:
+            agent.stop()
+            await asyncio.wait_for(running, 5.0)
+            reporting.cancel()
+            store.close()
+
+    asyncio.run(asyncio.wait_for(go(), 40.0))
+
+
+def test_a_peer_holding_our_pair_key_is_checked_by_its_tag_and_nothing_else_gets_past(tmp_path: Path) -> None:
+    """Vehicle 2 announces its link key in a signed state; vehicle 1 (the agent) announces its own. From then on
+    2's messages are taken on their tag (no signature check); a tag made without the pair key, a tagged message
+    altered in flight and a replay are each refused, and a tag alone never stands in for a missing key."""
+    keys = vehicle_keys(tmp_path)
+    mission = keyed(load_mission(EXAMPLE), keys)
+    k = Keys("demo")
+    two, stranger = LinkKeys(2, "demo"), LinkKeys(2, "demo")  # the stranger claims to be 2 with a key of its own
+
+    async def go() -> None:
+        hub = MemoryHub()
+        peer, attacker = hub.transport(2), hub.transport("attacker")
+        ours: list[wire.Envelope] = []
+        peer.subscribe(k.state(1), lambda key, payload: ours.append(wire.decode_envelope(payload)))
+        agent, store = _agent(tmp_path, hub, mission, keys[1])
+        reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
+        running = asyncio.create_task(agent.run())
+        c = agent.counters
+        try:
+            await until(lambda: bool(ours), 5.0, what="vehicle 1's first state")
+            kx1 = ours[-1].message.kx  # type: ignore[union-attr]
+            assert kx1 is not None and ours[-1].tags is None  # it knows no pair key yet: signed only
+            assert two.learn(1, kx1) and stranger.learn(1, kx1)
+            await peer.publish(k.state(2), sign_peer(state(2, agent.clock.now(), kx=two.public), keys[2]))
+            await until(lambda: agent.link_keys.peers() == [2], 2.0, what="vehicle 2's link key learnt")  # type: ignore[union-attr]
+            await until(lambda: ours[-1].tags is not None, 2.0, what="vehicle 1 tagging for 2")
+            tagged = ours[-1]
+            assert set(tagged.tags) == {2} and two.check(1, tagged.tagged_bytes, tagged.tags) is True  # type: ignore[arg-type]
+
+            sigs = c.get("peer_signatures_checked", 0)
+            genuine = sign_peer(proposal(2, agent.clock.now()), keys[2], two)
+            await peer.publish(k.proposal(2), genuine)
+            await until(lambda: c.get("peer_tags_checked", 0) == 1, 2.0, what="2's proposal taken on its tag")
+            assert agent.inbox.latest[2].vehicle == 2 and c.get("peer_signatures_checked", 0) == sigs
+
+            # the stranger's tag is made with a pair key of its own: refused, whether or not it signs
+            body = wire.to_body(proposal(2, agent.clock.now()))
+            tags = stranger.tags(wire.tag_bytes("proposal", body))
+            await attacker.publish(k.proposal(2), wire.envelope_bytes("proposal", body, 2, tags=tags))
+            await attacker.publish(k.proposal(2), sign_peer(proposal(2, agent.clock.now()), keys[3], stranger))
+            await until(lambda: c.get("dropped_unsigned", 0) == 1 and c.get("dropped_wrong_key", 0) == 1, 2.0,
+                        what="the stranger's tags refused")
+            raw = msgpack.unpackb(sign_peer(proposal(2, agent.clock.now()), keys[2], two))
+            raw["body"]["utility"] = 99.0  # altered in flight: the tag fails, and so does the signature
+            await attacker.publish(k.proposal(2), msgpack.packb(raw, use_bin_type=True))
+            await attacker.publish(k.proposal(2), genuine)  # played back: its tag holds, the replay guard does not
+            await until(lambda: c.get("dropped_bad_signature", 0) == 1 and c.get("dropped_replayed", 0) == 1, 2.0,
+                        what="the altered and the replayed proposal refused")
+            assert agent.inbox.latest[2].itinerary.utility == 1.0 and c.get("peer_tags_checked", 0) == 2
             assert c["loop_restarts"] == 0
         finally:
             agent.stop()

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from agentd.errors import PeerProtocolError
 from agentd.wire import (MAX_CONSTRAINTS, MAX_PAYLOAD, Command, ConstraintSet, MessageRejected, MissionOffer,
                          Observation, Proposal, StatusQuery, StatusReply, VehicleState, Visit, canonical, decode,
-                         decode_envelope, encode, to_body)
+                         decode_envelope, encode, tag_bytes, to_body)
 
 
 def proposal(**kw):
@@ -188,6 +188,31 @@ def test_a_vehicle_message_may_carry_its_vehicles_signature_and_still_decodes():
     assert decode(payload) == state()
     assert reason_of(raw("state", body, sig=b"s" * 63, key="k")) == "bad_envelope"
     assert reason_of(raw("state", body, sig=b"s" * 64, key="")) == "bad_envelope"
+
+
+def test_a_vehicle_message_may_carry_tags_for_its_peers_each_checked_in_shape():
+    body = to_body(state())
+    tags = [[2, b"t" * 16], [3, b"u" * 16]]
+    env = decode_envelope(raw("state", body, tags=tags))
+    assert env.tags == {2: b"t" * 16, 3: b"u" * 16} and env.sig is None and env.signed_bytes is None
+    assert env.tagged_bytes == tag_bytes("state", body) == msgpack.packb(["state", body], use_bin_type=True)
+    signed = decode_envelope(raw("state", body, tags=tags, sig=b"s" * 64, key="0123456789abcdef"))
+    assert signed.tags == env.tags and signed.signed_bytes == canonical("state", body)
+    for bad in ({"2": b"t" * 16}, [], [[2, b"t" * 16]] * 2, [[2, b"t" * 15]], [[-1, b"t" * 16]], [["2", b"t" * 16]],
+                [[True, b"t" * 16]], [[2, "t" * 16]], [[2]], [[v, b"t" * 16] for v in range(65)]):
+        assert reason_of(raw("state", body, tags=bad)) == "bad_envelope", bad
+    offer = MissionOffer(revision=1, mission={"name": "m"}, issued_at=0.0, fleet="demo")
+    assert reason_of(raw("mission", to_body(offer), sender="gcs", tags=tags)) == "bad_envelope"  # a GCS type: never
+
+
+def test_a_state_link_key_is_32_bytes_or_nil_and_an_older_sender_may_leave_it_out():
+    assert decode(encode(state(kx=b"k" * 32))).kx == b"k" * 32
+    body = to_body(state())
+    del body["kx"]
+    assert decode(raw("state", body)).kx is None
+    for bad in (b"k" * 31, "k" * 32, 32):
+        with pytest.raises(ValueError, match="kx"):
+            state(kx=bad)
 
 
 @pytest.mark.parametrize("payload, reason", [

@@ -45,7 +45,7 @@ from agentd.model.mission import Mission, NegotiationKind
 from agentd.model.template import mission_to_dict, parse_mission
 from agentd.negotiation import Negotiator, Outcome, Proposal, make_negotiator
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
-from agentd.security import ReplayGuard, SigningKey, Verifier, identity_problem
+from agentd.security import LinkKeys, ReplayGuard, SigningKey, Verifier, identity_problem
 from agentd.store import StateStore
 from agentd.timing import TimingMonitor
 from agentd.timing.network import IntentionNetwork
@@ -85,6 +85,8 @@ class Agent(Inbound, Catchup):
         self.verifier = verifier
         self.vehicle_key = vehicle_key  # signs what we publish when the mission lists vehicle keys
         self.replay_guard = ReplayGuard()
+        # pair keys with each peer (a tag each checks in ~10 us instead of our signature in ~150): with a vehicle key
+        self.link_keys = LinkKeys(self.vid, config.fleet) if vehicle_key is not None else None
         self.keys = Keys(config.fleet)
         self.beliefs = Beliefs(vehicle=self.vid)
         self.library = Library()
@@ -282,7 +284,7 @@ class Agent(Inbound, Catchup):
                                     epoch=max(b.epoch, 0),  # -1 until the first epoch ticks: the one about to start
                                     revision=b.revision if b.mission is not None else None,
                                     constraints=self.constraints_digest(), echo=self.links.echoes(self.clock.now()),
-                                    home_bound=self.flight.home_bound, seen=b.seen())
+                                    home_bound=self.flight.home_bound, seen=b.seen(), kx=self._link_public())
             await self.transport.publish(self.keys.state(self.vid), self.encode(msg))
             self._published = msg
 

@@ -33,7 +33,8 @@ from agentd.daemon.perceptions import (MissionAccepted, NewNoFlyZone, NewThreat,
                                        PeerPresence, PeerState, TelemetryUpdate)
 from agentd.errors import MissionError, PeerProtocolError
 from agentd.model.template import parse_goal, parse_mission, parse_no_fly_zone, parse_threat
-from agentd.security import PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem, mission_keys, sign_peer
+from agentd.security import (LinkKeys, PeerKeys, ReplayGuard, SigningKey, Verified, identity_problem, mission_keys,
+                             sign_peer)
 
 log = logging.getLogger("agentd.agent")
 M = TypeVar("M")
@@ -45,6 +46,7 @@ class Inbound(Host):
     _drop_log: RateLimitedLog  # made on the first drop
     replay_guard: ReplayGuard  # the newest verified message per (peer, type), with identity on
     vehicle_key: SigningKey | None  # our own key (agentd --vehicle-key)
+    link_keys: LinkKeys | None  # our pair keys with peers (with a vehicle key)
     _peer_keys: tuple[object, PeerKeys | None]  # (the mission's vehicles, their keys), made on first use
 
     def _drop(self, what: str, error: Exception | str, reason: str | None = None) -> None:
@@ -152,12 +154,37 @@ class Inbound(Host):
                 self._drop(what, plausibility.member_problem(sender, self._members()) or f"vehicle {sender} has no key",
                            plausibility.UNKNOWN_VEHICLE)
                 return None
+            if self._tag_checks(sender, env):
+                self.counters["peer_tags_checked"] = self.counters.get("peer_tags_checked", 0) + 1
+                return msg
             try:
                 keys.verify(env)
             except wire.MessageRejected as e:
                 self._drop(what, e)
                 return None
+            self.counters["peer_signatures_checked"] = self.counters.get("peer_signatures_checked", 0) + 1
         return msg
+
+    def _tag_checks(self, sender: int, env: wire.Envelope) -> bool:
+        """The sender's link-key tag for us covers the message (then its signature need not be checked)."""
+        if self.link_keys is None or env.tags is None or not isinstance(sender, int):
+            return False
+        data = env.tagged_bytes
+        return data is not None and self.link_keys.check(sender, data, env.tags) is True
+
+    def _link_public(self) -> bytes | None:
+        """Our link key for our states, while the mission lists vehicle keys (None otherwise)."""
+        return self.link_keys.public if self.link_keys is not None and self.peer_keys() is not None else None
+
+    def _learn_link_key(self, msg: wire.VehicleState) -> None:
+        """A verified, fresh state's link key: derive our pair key with its sender (once per key)."""
+        if self.link_keys is None or msg.kx is None:
+            return
+        try:
+            if self.link_keys.learn(msg.vehicle, msg.kx):
+                log.info("identity.link_key vehicle=%d (its messages are checked by tag from now on)", msg.vehicle)
+        except ValueError as e:
+            self._drop("state", f"vehicle {msg.vehicle}'s link key is unusable: {e}", "bad_link_key")
 
     def peer_keys(self) -> PeerKeys | None:
         """The current mission's vehicle keys (None when it lists none, or before a mission: messages go unsigned)."""
@@ -170,9 +197,11 @@ class Inbound(Host):
         return cached[1]
 
     def encode(self, msg: wire.Message) -> bytes:
-        """One of our messages for the wire: signed with our key when the mission lists vehicle keys."""
+        """One of our messages for the wire: signed with our key when the mission lists vehicle keys, and the
+        ones peers read on every epoch or state period (proposal, state, observation) tagged for each peer."""
         if self.vehicle_key is not None and self.peer_keys() is not None:
-            return sign_peer(msg, self.vehicle_key)
+            tagged = isinstance(msg, (wire.Proposal, wire.VehicleState, wire.Observation))
+            return sign_peer(msg, self.vehicle_key, self.link_keys if tagged else None)
         return wire.encode(msg)
 
     def _fresh(self, what: str, msg: wire.Proposal | wire.VehicleState | wire.Observation) -> bool:
@@ -210,6 +239,7 @@ class Inbound(Host):
         msg = self._decoded(payload, wire.VehicleState, "state", self._key_vehicle(key))
         if (msg is not None and msg.vehicle != self.vid and self._believable("state", msg.vehicle, msg.t)
                 and self._fresh("state", msg)):
+            self._learn_link_key(msg)
             self.links.state(msg.vehicle, msg.t, self.clock.now(), msg.echo, self.vid)
             self.queue.put_nowait(PeerState(state=msg))
             self._catch_up(msg)
