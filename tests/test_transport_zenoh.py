@@ -185,6 +185,31 @@ def test_closed_transport_refuses_and_late_samples_are_ignored():
     run(main())
 
 
+def test_a_burst_is_delivered_in_order_on_few_loop_wakeups():
+    """Samples that arrive while the loop is busy wait in one queue: all delivered, in order, and the loop is
+    woken once for the lot rather than once per sample (each wake-up is a self-pipe write and an epoll turn)."""
+    async def main():
+        a, b = await mesh(2)
+        try:
+            got = []
+            b.subscribe(K.obs(), lambda k, p: got.append(p))
+            await propagated(a, b)
+            before, woken = b.counters["samples_in"], b.counters["loop_wakeups"]
+            for i in range(100):
+                await a.publish(K.obs(1), str(i).encode())
+            t0 = time.monotonic()  # hold the loop while the burst reaches b's Zenoh threads
+            while b.counters["samples_in"] - before < 100 and time.monotonic() - t0 < 5.0:
+                time.sleep(0.01)
+            arrived = b.counters["samples_in"] - before
+            await until(lambda: len(got) == arrived, 3.0)
+            assert arrived > 50, f"only {arrived} of 100 samples reached the subscriber"
+            assert [int(p) for p in got] == sorted(int(p) for p in got)  # in publication order
+            assert b.counters["loop_wakeups"] - woken <= 3, b.counters  # one for the burst (plus stragglers)
+        finally:
+            await close_all([a, b])
+    run(main())
+
+
 def test_overflow_is_bounded_and_counted():
     async def main():
         a, b = await mesh(2)

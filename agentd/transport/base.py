@@ -33,6 +33,7 @@ COUNTERS = (
     "delivered",  # samples handed to subscriber handlers
     "handler_errors",  # exceptions raised by subscriber/liveliness/queryable handlers
     "overflow_dropped",  # samples dropped because the loop had too many pending
+    "loop_wakeups",  # times a network thread woke the loop for arrivals (Zenoh: one per burst, not per sample)
     "queries_served",  # replies sent by our queryables
     "queries_sent",  # queries issued
     "replies_received",  # replies collected by our queries

@@ -12,8 +12,11 @@ for the loop. Queries use a callback whose *drop* hook fires when Zenoh
 finishes the query (all replies in, or timeout), which resolves a future on the
 loop: ``await query(...)`` never blocks the loop either.
 
-If the loop falls behind, at most ``max_pending`` samples wait for it; the rest
-are dropped and counted (``overflow_dropped``) rather than queued without bound.
+Arrivals wait in one queue that the loop drains in order; only the first
+arrival of a burst wakes the loop (one self-pipe write for a whole epoch's
+proposals). If the loop falls behind, at most ``max_pending`` samples wait for
+it; the rest are dropped and counted (``overflow_dropped``) rather than queued
+without bound.
 
 While a subscriber handler runs, ``received_at`` holds the ``time.monotonic()``
 at which Zenoh's thread had its sample (``None`` otherwise): the daemon's epoch
@@ -42,6 +45,7 @@ import logging
 import os
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -59,6 +63,7 @@ DEFAULT_LEASE_MS = 1000  # a silent peer's tokens vanish within about a lease
 # for this retry before the two see each other (and until then each may commit as if the other did not exist).
 RETRY_MS = {"period_init_ms": 100, "period_max_ms": 250, "period_increase_factor": 1.5}
 MAX_PUBLISHERS = 64
+DRAIN_BATCH = 64  # arrivals run per loop turn (then the loop's other callbacks get theirs)
 
 
 def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Sequence[str] = (),
@@ -115,7 +120,9 @@ class ZenohTransport:
         self.counters = new_counters()
         self.max_pending = max_pending
         self._pending = 0
-        self._lock = threading.Lock()  # guards _pending between Zenoh threads and the loop
+        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...]]] = deque()  # arrivals for the loop
+        self._draining = False  # a _drain is scheduled on the loop (the next arrival need not wake it)
+        self._lock = threading.Lock()  # guards _pending, _queue and _draining between Zenoh threads and the loop
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._decls: list[Declaration] = []
         # time.monotonic() at which Zenoh's thread received the sample a subscriber handler is running for (None
@@ -136,7 +143,11 @@ class ZenohTransport:
     # --- from Zenoh threads to the loop ---
 
     def _post(self, fn: Callable[..., None], *args: Any, tally: str | None = None) -> bool:
-        """Queue ``fn(*args)`` on the loop (called on a Zenoh thread); False if it could not be.
+        """Queue ``fn(*args)`` for the loop (called on a Zenoh thread); False if it could not be.
+
+        Arrivals wait in one queue, and only the first of a burst wakes the loop (``call_soon_threadsafe``
+        writes the loop's self-pipe: a system call, an ``epoll`` wake-up and a read each). The 15 proposals
+        of a 16-vehicle epoch arrive within a millisecond: they cost one wake-up, not 15.
 
         ``tally``: a counter to count this arrival in, under the same lock (Zenoh calls back on several threads).
         """
@@ -147,19 +158,41 @@ class ZenohTransport:
                 self.counters["overflow_dropped"] += 1
                 return False
             self._pending += 1
+            self._queue.append((fn, args))
+            if self._draining:
+                return True
+            self._draining = True
+            self.counters["loop_wakeups"] += 1
         try:
-            self.loop.call_soon_threadsafe(self._run, fn, args)
+            self.loop.call_soon_threadsafe(self._drain)
             return True
         except RuntimeError:  # the loop is closed: we are shutting down
             with self._lock:
-                self._pending -= 1
+                self._queue.clear()
+                self._pending = 0
+                self._draining = False
             return False
 
-    def _run(self, fn: Callable[..., None], args: tuple[Any, ...]) -> None:
+    def _drain(self) -> None:
+        """On the loop: run what the Zenoh threads queued, in arrival order, at most DRAIN_BATCH per turn.
+
+        The loop's other callbacks (timers, the negotiation resuming) get their turn between batches.
+        """
         with self._lock:
-            self._pending -= 1
-        if not self.closed:
-            fn(*args)
+            batch = [self._queue.popleft() for _ in range(min(DRAIN_BATCH, len(self._queue)))]
+            self._pending -= len(batch)
+        for fn, args in batch:
+            if self.closed:
+                continue
+            try:
+                fn(*args)
+            except Exception:  # noqa: BLE001 - the handlers count their own errors; nothing may stop the queue
+                log.exception("transport.callback_failed callback=%s", getattr(fn, "__qualname__", fn))
+        with self._lock:
+            if not self._queue:
+                self._draining = False
+                return
+        self.loop.call_soon(self._drain)
 
     def _declared(self, kind: str, keyexpr: str, entity: Any) -> Declaration:
         decl = Declaration(kind, keyexpr, entity.undeclare)
