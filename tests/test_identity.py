@@ -236,7 +236,8 @@ def test_only_what_a_vehicle_signed_counts_and_a_token_alone_is_no_presence(tmp_
                 await peer.publish(k.vehicle(2, leaf), payload)
             await until(lambda: agent.status()["peers_alive"] == [2], 2.0, what="vehicle 2 present")
             assert agent.beliefs.peers[2].state is not None and agent.inbox.latest[2].vehicle == 2
-            assert [o.vehicle for o in store.load_observations()] == [2]
+            # the store's writer thread logs it (never on the loop): on a loaded machine it may land a moment later
+            await until(lambda: [o.vehicle for o in store.load_observations()] == [2], 2.0, what="2's observation logged")
             dropped = c["dropped_messages"]
             for leaf, payload in genuine.items():  # the attacker re-puts every genuine message
                 await attacker.publish(k.vehicle(2, leaf), payload)
