@@ -203,6 +203,13 @@ def mission_for(n: int, dest: Path) -> Path:
     return path
 
 
+def mission_epoch_s(path: Path) -> float:
+    """The decision epoch (mission seconds) of a mission file."""
+    from agentd.model.template import load_mission
+
+    return float(load_mission(path).epoch_s)
+
+
 def proposal_bytes(n: int) -> int:
     """The size of one of this mission's patrol proposals on the wire (a committed visit and the next one)."""
     from agentd import wire
@@ -216,6 +223,15 @@ def status_of(fleet, timeout: float = 3.0) -> dict[int, dict]:
     from sitl.fleet import query_status
 
     return asyncio.run(query_status(fleet, timeout=timeout))
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc), None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int, size: int,
@@ -244,6 +260,7 @@ def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int
             return out
         out["startup_s"] = round(time.monotonic() - t0, 1)
         start = time.monotonic()
+        cpu0 = {v: cpu_seconds(p.pid) for v, p in fleet.agents.items()}
         loaded = None
         while (left := seconds - (time.monotonic() - start)) > 0:
             if loaded is None and loaded_pings and time.monotonic() - start > seconds / 3:
@@ -254,8 +271,19 @@ def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int
             alive = sum(p.poll() is None for p in [*fleet.agents.values(), *fleet.sitl.values()])
             print(f"  [{n:2d} daemons] +{time.monotonic() - start:5.1f}/{seconds:.0f} s flying, "
                   f"{alive}/{2 * n} processes up", flush=True)
+        cpu1 = {v: cpu_seconds(p.pid) for v, p in fleet.agents.items()}
+        window = time.monotonic() - start
         st = status_of(fleet, timeout=4.0)
     out["raw_under_fleet_load"] = loaded
+    # What one vehicle's computer would spend: each daemon's CPU over the window (its own work, whoever else
+    # shares this machine), per wall second and per epoch. On 2 cores shared by 2n processes this, not the
+    # latency, is the figure that carries over to a fleet with a computer per vehicle.
+    used = [cpu1[v] - cpu0[v] for v in cpu0 if cpu0[v] is not None and cpu1.get(v) is not None]
+    if used and window > 0:
+        epoch_wall = mission_epoch_s(workdir / f"example-{n}.yaml") / speedup
+        per_s = sum(used) / len(used) / window
+        out["agentd_cpu"] = {"percent_of_a_core": round(100 * per_s, 2), "ms_per_epoch": round(1000 * per_s * epoch_wall, 2),
+                             "epoch_wall_s": epoch_wall, "fleet_percent_of_machine": round(100 * sum(used) / window / (os.cpu_count() or 1), 1)}
     rows: list[dict[str, Any]] = []
     kinds = set()
     for vid, s in st.items():
@@ -302,6 +330,11 @@ def print_size(res: dict[str, Any]) -> None:
         if s.get("n"):
             print(f"  {ph.removesuffix('_ms'):16s} {s['p50_ms']:8.3f} {s['p90_ms']:8.3f} {s['p99_ms']:8.3f} "
                   f"{s['max_ms']:8.3f} {s['mean_ms']:8.3f}")
+    if res.get("agentd_cpu"):
+        c = res["agentd_cpu"]
+        print(f"  agentd CPU: {c['percent_of_a_core']:.2f}% of a core each, {c['ms_per_epoch']:.2f} ms per epoch "
+              f"({c['epoch_wall_s']:g} s wall); all {res['daemons']} daemons: {c['fleet_percent_of_machine']:.1f}% "
+              f"of this machine")
     raw = res["raw_idle"]["round_trip"]
     print(f"  raw Zenoh ping-pong (idle, before this size): p50 {raw['p50_ms']:.3f} ms p99 {raw['p99_ms']:.3f} ms; "
           f"through ZenohTransport: p50 {res['transport_idle']['round_trip']['p50_ms']:.3f} ms "
@@ -394,11 +427,13 @@ def main() -> int:
                               "exchange_p50_ms_4": four["phases"]["exchange_ms"]["p50_ms"],
                               "epoch_p99_ms_4": four["phases"]["epoch_ms"]["p99_ms"],
                               "raw_p99_ms_4": four["raw_idle"]["round_trip"]["p99_ms"],
-                              "ratio_4": four.get("ratio_exchange_p99_over_raw_p99")}
+                              "ratio_4": four.get("ratio_exchange_p99_over_raw_p99"),
+                              "cpu_ms_per_epoch_4": four.get("agentd_cpu", {}).get("ms_per_epoch")}
     big = report["sizes"].get("16", {})
     if "phases" in big:
         report.setdefault("headline", {}).update(
             exchange_p99_ms_16=big["phases"]["exchange_ms"]["p99_ms"], epoch_p99_ms_16=big["phases"]["epoch_ms"]["p99_ms"],
+            cpu_ms_per_epoch_16=big.get("agentd_cpu", {}).get("ms_per_epoch"),
             timed_out_16=big["rounds_timed_out_in_window"], ratio_16=big.get("ratio_exchange_p99_over_raw_p99"))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2) + "\n")

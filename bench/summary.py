@@ -30,6 +30,8 @@ ROWS: list[Row] = [
     ("epoch across 16 agentd, exchange p99 (ms)", None, "<= 15", "negotiation.json",
      lambda d: d["headline"]["exchange_p99_ms_16"]),
     ("  rounds timed out, 16 agentd", None, "0", "negotiation.json", lambda d: d["headline"]["timed_out_16"]),
+    ("  one agentd's CPU per epoch, 16 agentd (ms)", None, "report", "negotiation.json",
+     lambda d: d["headline"]["cpu_ms_per_epoch_16"]),
     ("emulated DSA epoch, 4 processes, p99 (ms)", 29.6, "<= 5", "transport.json",
      lambda d: d["dsa_epoch"]["epoch"]["p99_ms"]),
     ("150-run paper-5.3, both planners, 2 workers (s)", 67.0, "<= 20", "experiment.json",
