@@ -29,6 +29,20 @@ def reach_order(steps: Sequence[int]) -> tuple[list[int], list[int]]:
     return order, [steps[k] for k in order]
 
 
+def prefix_masks(order: Sequence[int]) -> list[int]:
+    """``masks[i]``: the bit set of ``order[:i]`` (bit ``k`` for target ``k``), for ``i = 0..len(order)``.
+
+    With ``reach_order``'s bisection this names every target within reach as one
+    integer, so the micro planner intersects it with its candidates and its
+    visited set in two ``&`` instead of testing every candidate of a node.
+    """
+    masks, mask = [0], 0
+    for k in order:
+        mask |= 1 << k
+        masks.append(mask)
+    return masks
+
+
 class GeometryLike(Protocol):
     """What the planning core needs from ``agentd.model.geometry.Geometry``."""
 
@@ -115,6 +129,7 @@ class Problem:
         rows = [reach_order(row) for row in self.leg_steps]
         self.reach_order: list[list[int]] = [order for order, _ in rows]
         self.reach_steps: list[list[int]] = [steps for _, steps in rows]
+        self.reach_masks: list[list[int]] = [prefix_masks(order) for order in self.reach_order]
         self._legs_from: dict[tuple[float, float], tuple[list[float], list[int], list[float]]] = {}
         self.home_m: dict[int, list[float]] = {}
         at = len(index)

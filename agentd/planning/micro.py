@@ -17,9 +17,10 @@ deterministically; the daemon also cuts it at its deadline.
 Speed (the search is the cost of a batch run and of the daemon's Planning
 step): a node looks only at the targets it can still reach inside the window,
 a prefix of its row ordered by leg time (``Problem.reach_order``) found by
-bisection, or, when that prefix is not much shorter than the candidate list
-(a 20-target mission, a request with few candidates), walks the candidates
-and tests each; a child waits in the queue as a plain tuple and becomes a node only
+bisection and held as one bit set (``Problem.reach_masks``), so its children
+are the bits left after two ``&`` with the candidates and its visits (on the
+paper's mission a node has about one and a half children among some fifteen
+candidates); a child waits in the queue as a plain tuple and becomes a node only
 when it is expanded or yielded; its gain is ``UtilityModel.gain``'s cached
 sums evaluated inline (``UtilityModel.window_sums``); ``best_plan`` builds
 only the last ``Itinerary``. The children, their numbering and every float
@@ -35,15 +36,8 @@ from typing import Callable, Iterator, Sequence
 
 from agentd.errors import PlanningError
 from agentd.model.mission import Rank
-from agentd.model.problem import Problem, reach_order
+from agentd.model.problem import Problem, prefix_masks, reach_order
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
-
-# A node intersects the reachable prefix of its row with the candidates (and sorts it) only when
-# the prefix is at least this much shorter than the candidate list; otherwise it walks the
-# candidates and tests each. The set operation and the sort cost about as much as testing a
-# dozen or so candidates (bench/bench_planner.py's missions: 16 against 0 saves a further 6-7%).
-_PREFIX_MARGIN = 16
-
 
 @dataclass(frozen=True, kw_only=True)
 class PlanRequest:
@@ -110,10 +104,11 @@ class _Search:
         at = self.at
         if at >= 0:
             self.first = (problem.leg_m[at], problem.leg_steps[at], problem.leg_exposure[at])
-            self.first_order = (problem.reach_order[at], problem.reach_steps[at])
+            self.first_reach = (problem.reach_steps[at], problem.reach_masks[at])
         else:
             self.first = problem.legs_from(sit.position)
-            self.first_order = reach_order(self.first[1])
+            order, order_steps = reach_order(self.first[1])
+            self.first_reach = (order_steps, prefix_masks(order))
         skip = {v.target for v in self.prefix} | ({at} if at >= 0 else set())
         candidates = sorted(k for k in request.candidates if k not in skip)
         if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
@@ -135,13 +130,13 @@ class _Search:
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
-        home_m, start_time, candidates = self.home_m, self.start_time, self.candidates
-        allowed, n_candidates = frozenset(candidates), len(candidates)
+        home_m, start_time = self.home_m, self.start_time
+        allowed = sum(1 << k for k in self.candidates)  # bit k: target k may be taken
         first_m, first_steps, first_x = self.first
-        first_order, first_order_steps = self.first_order
+        first_order_steps, first_masks = self.first_reach
         leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
         max_expansions = request.max_expansions
-        orders, orders_steps = problem.reach_order, problem.reach_steps
+        orders_steps, orders_masks = problem.reach_steps, problem.reach_masks
         last_obs = request.last_obs
         t_obs = problem.t_obs
         gain, window_sums = problem.utility.gain, problem.utility.window_sums
@@ -163,23 +158,23 @@ class _Search:
             at, time, fuel, utility0, exposure0 = node.at, node.time, node.fuel, node.utility, node.exposure
             if at >= 0:
                 row_m, row_steps, row_x = leg_m[at], leg_steps[at], leg_x[at]
-                order, order_steps = orders[at], orders_steps[at]
+                order_steps, order_masks = orders_steps[at], orders_masks[at]
             else:
                 row_m, row_steps, row_x = first_m, first_steps, first_x
-                order, order_steps = first_order, first_order_steps
+                order_steps, order_masks = first_order_steps, first_masks
             # A child must complete inside the window: steps <= reach (time + steps + t_obs <=
             # window_end). The targets within reach are a prefix of the row ordered by leg time,
-            # found by bisection; the node walks whichever is shorter, that prefix intersected
-            # with the candidates (many targets, few in reach) or the candidates themselves (few
-            # candidates), in index order either way: the order the children are numbered in.
+            # found by bisection and named by one bit set; less the visited ones and those not
+            # allowed, its bits are the children, taken lowest first: in index order, the order
+            # the children are numbered in.
             reach = window_end - t_obs - time
-            within = bisect_right(order_steps, reach)
             mask = node.mask
-            short = within + _PREFIX_MARGIN < n_candidates
-            for k in (sorted(allowed.intersection(order[:within])) if short else candidates):
+            bits = order_masks[bisect_right(order_steps, reach)] & allowed & ~mask
+            while bits:
+                low = bits & -bits
+                bits ^= low
+                k = low.bit_length() - 1
                 steps = row_steps[k]
-                if steps > reach or mask >> k & 1:
-                    continue
                 done = time + steps + t_obs
                 fuel_left = fuel - burn * row_m[k]
                 if fuel_on and fuel_left - burn * home_m[k] < f_min:
@@ -198,7 +193,7 @@ class _Search:
                 if (rate if by_rate else score) > best_merit:
                     best_merit = rate if by_rate else score
                     arrive = time + steps
-                    yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, node.mask | (1 << k),
+                    yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, mask | low,
                                 arrive, node)
                 counter += 1
                 heapq.heappush(heap, (-rate, counter, node, k, utility, exposure))
