@@ -20,10 +20,9 @@ a prefix of its row ordered by leg time (``Problem.reach_order``) found by
 bisection and held as one bit set (``Problem.reach_masks``), so its children
 are the bits left after two ``&`` with the candidates and its visits (on the
 paper's mission a node has about one and a half children among some fifteen
-candidates); a child waits in the queue as a plain tuple and becomes a node only
-when it is expanded or yielded; its gain is ``UtilityModel.gain``'s cached
-sums evaluated inline (``UtilityModel.window_sums``); ``best_plan`` builds
-only the last ``Itinerary``. The children, their numbering and every float
+candidates); a node is a plain tuple, built when it is queued; its gain is
+``UtilityModel.gain``'s cached sums evaluated inline
+(``UtilityModel.window_sums``); ``best_plan`` builds only the last ``Itinerary``. The children, their numbering and every float
 are those of the plain search (tests/test_planner.py keeps one to compare).
 """
 
@@ -54,31 +53,22 @@ class PlanRequest:
             raise PlanningError(f"max_expansions must be >= 1, got {self.max_expansions}")
 
 
-class _Node:
-    """A partial itinerary; its visits are kept as a parent chain and built only for the itineraries yielded."""
+# A search node is a plain tuple, the cheapest thing Python builds: on the paper's mission most
+# queued children are expanded, and a slotted class's __init__ per node was ~9% of a batch run:
+# (utility, exposure, metres, time, at, fuel, mask, arrive, parent), where ``time`` is when the
+# last visit's observation completes (or the start), ``at`` the last visit's target (or where
+# the search starts, -1 for a free position), ``mask`` has bit k set for each target among the
+# visits, and ``parent`` is the node it extends (None for the root, whose fields are no visit).
+_Node = tuple
 
-    __slots__ = ("utility", "exposure", "metres", "time", "at", "fuel", "mask", "arrive", "parent")
 
-    def __init__(self, utility: float, exposure: float, metres: float, time: int, at: int, fuel: float, mask: int,
-                 arrive: int, parent: "_Node | None") -> None:
-        self.utility = utility
-        self.exposure = exposure
-        self.metres = metres
-        self.time = time  # when the last visit's observation completes (or the start)
-        self.at = at  # the last visit's target (or where the search starts, -1 for a free position)
-        self.fuel = fuel
-        self.mask = mask  # bit k: target k is among the visits
-        self.arrive = arrive
-        self.parent = parent  # None for the root, whose own fields are not a visit
-
-    def visits(self) -> tuple[Visit, ...]:
-        """The visits from the root to this node, in order."""
-        chain: list[Visit] = []
-        node: _Node | None = self
-        while node is not None and node.parent is not None:
-            chain.append(Visit(target=node.at, arrive=node.arrive, done=node.time))
-            node = node.parent
-        return tuple(reversed(chain))
+def _visits(node: _Node) -> tuple[Visit, ...]:
+    """The visits from the root to ``node``, in order (its parent chain)."""
+    chain: list[Visit] = []
+    while node[8] is not None:
+        chain.append(Visit(target=node[4], arrive=node[7], done=node[3]))
+        node = node[8]
+    return tuple(reversed(chain))
 
 
 class _Search:
@@ -117,15 +107,14 @@ class _Search:
         self.candidates = candidates
 
     def itinerary(self, node: _Node) -> Itinerary:
-        return Itinerary(vehicle=self.vid, visits=self.prefix + node.visits(), committed=bool(self.prefix),
-                         utility=node.utility, exposure=node.exposure, flight_m=node.metres,
-                         span=node.time - self.start_time)
+        utility, exposure, metres, time = node[:4]
+        return Itinerary(vehicle=self.vid, visits=self.prefix + _visits(node), committed=bool(self.prefix),
+                         utility=utility, exposure=exposure, flight_m=metres, span=time - self.start_time)
 
     def improving(self, stop: Callable[[], bool] | None) -> Iterator[_Node]:
         """The root, then every node whose merit beats the best so far, in the order they are found.
 
-        The queue holds ``(-rate, counter, parent, target, utility, exposure)``: a
-        child becomes a ``_Node`` only when it is expanded or yielded, most never are.
+        The queue holds ``(-rate, counter, child)``.
         """
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
@@ -145,17 +134,17 @@ class _Search:
             sums[k] = window_sums(k, last_obs[k], window_end)
         by_rate = problem.rank is Rank.RATE
 
-        node = _Node(0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
+        node: _Node = (0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
         best_merit = 0.0
         yield node
         counter = 0
-        heap: list[tuple[float, int, _Node, int, float, float]] = []
+        heap: list[tuple[float, int, _Node]] = []
         expansions = 0
         while True:  # node: the root first, then the best of the queue
             if stop is not None and stop():
                 return
             expansions += 1
-            at, time, fuel, utility0, exposure0 = node.at, node.time, node.fuel, node.utility, node.exposure
+            utility0, exposure0, metres0, time, at, fuel, mask, _, _ = node
             if at >= 0:
                 row_m, row_steps, row_x = leg_m[at], leg_steps[at], leg_x[at]
                 order_steps, order_masks = orders_steps[at], orders_masks[at]
@@ -168,7 +157,6 @@ class _Search:
             # allowed, its bits are the children, taken lowest first: in index order, the order
             # the children are numbered in.
             reach = window_end - t_obs - time
-            mask = node.mask
             bits = order_masks[bisect_right(order_steps, reach)] & allowed & ~mask
             while bits:
                 low = bits & -bits
@@ -190,22 +178,15 @@ class _Search:
                 exposure = exposure0 + row_x[k]
                 score = utility - exposure
                 rate = score / (done - start_time + 1)
+                child = (utility, exposure, metres0 + row_m[k], done, k, fuel_left, mask | low, time + steps, node)
                 if (rate if by_rate else score) > best_merit:
                     best_merit = rate if by_rate else score
-                    arrive = time + steps
-                    yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, mask | low,
-                                arrive, node)
+                    yield child
                 counter += 1
-                heapq.heappush(heap, (-rate, counter, node, k, utility, exposure))
+                heapq.heappush(heap, (-rate, counter, child))
             if not heap or expansions >= max_expansions:
                 return
-            # the next node to expand, made from its parent by the arithmetic of its expansion above
-            _, _, parent, k, utility, exposure = heapq.heappop(heap)
-            at = parent.at
-            row_m, row_steps = (leg_m[at], leg_steps[at]) if at >= 0 else (first_m, first_steps)
-            arrive = parent.time + row_steps[k]
-            node = _Node(utility, exposure, parent.metres + row_m[k], arrive + t_obs, k, parent.fuel - burn * row_m[k],
-                         parent.mask | (1 << k), arrive, parent)
+            node = heapq.heappop(heap)[2]
 
 
 def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
