@@ -99,6 +99,7 @@ class Problem:
         self.index: dict[str, int] = {tid: k for k, tid in enumerate(self.ids)}
         self.positions: tuple[Point, ...] = tuple(t.position for t in mission.targets)
         self.n = len(self.ids)
+        self.all_targets: frozenset[int] = frozenset(range(self.n))  # every target index, for the conflict checks
         self.v_step = mission.v0 * mission.step_s
         self.t_obs = mission.steps(mission.t_obs)
         self.t_w = mission.steps(mission.t_w)

@@ -170,7 +170,7 @@ class DsaNegotiator:
                 final = Itinerary(vehicle=self.vehicle, visits=final.visits, committed=True, utility=final.utility,
                                   exposure=final.exposure, flight_m=final.flight_m)
             return Done(Outcome(itinerary=final, complete=complete, replans=self._replans, collisions=self._collisions))
-        collision, conflict_free, _ = check_strategic_collisions(self._mine, peers.values(), range(self.problem.n))
+        collision, conflict_free, _ = check_strategic_collisions(self._mine, peers.values(), self.problem.all_targets)
         self._collisions += int(collision)
         r = self.rng.random()
         if collision or r < self.p or self._must_plan:

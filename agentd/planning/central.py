@@ -41,7 +41,7 @@ def plan_fleet(
         return (c.done if c is not None else now, vid)
 
     order = sorted(situations, key=available)
-    everything = range(problem.n)
+    everything = problem.all_targets
     # The planner is pure and a vehicle's request differs between passes only by its candidates:
     # when they come back the same (the sweep has settled for it), so does the plan.
     memo: dict[tuple[int, frozenset[int]], Itinerary] = {}

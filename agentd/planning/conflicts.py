@@ -21,10 +21,14 @@ from agentd.model.problem import Problem
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
 
 
-def _claim_key(it: Itinerary, index: int) -> tuple[int, int, int]:
-    visit = it.visits[index]
-    committed = 0 if (index == 0 and it.committed) else 1
-    return (committed, visit.done, it.vehicle)
+def _claims(it: Itinerary) -> dict[int, tuple[int, int, int]]:
+    """Each target of ``it`` with its claim key ``(committed? 0 : 1, done, vehicle)``: the lower key keeps it."""
+    claims: dict[int, tuple[int, int, int]] = {}
+    committed, vehicle = 0 if it.committed else 1, it.vehicle
+    for v in it.visits:  # only the first visit can be the committed one
+        claims[v.target] = (committed, v.done, vehicle)
+        committed = 1
+    return claims
 
 
 def check_strategic_collisions(
@@ -34,21 +38,28 @@ def check_strategic_collisions(
 
     ``collision`` is set when I lose at least one target of my proposal;
     ``lost`` holds those targets; ``conflict_free`` is the set I may plan over.
+    Called every round by every vehicle (and twice per vehicle per centralized
+    epoch), so the claim keys are built in one loop per itinerary; pass
+    ``all_targets`` as a frozenset (``Problem.all_targets``) to save a copy.
     """
-    my_claims = {v.target: _claim_key(mine, i) for i, v in enumerate(mine.visits)}
+    my_claims = _claims(mine)
     excluded: set[int] = set()
     lost: set[int] = set()
+    me = mine.vehicle
     for other in peers:
-        if other.vehicle == mine.vehicle:
+        vehicle = other.vehicle
+        if vehicle == me:
             continue
-        for i, v in enumerate(other.visits):
+        committed = 0 if other.committed else 1
+        for v in other.visits:
             k = v.target
             mine_key = my_claims.get(k)
             if mine_key is None:
                 excluded.add(k)
-            elif _claim_key(other, i) < mine_key:
+            elif (committed, v.done, vehicle) < mine_key:
                 lost.add(k)
                 excluded.add(k)
+            committed = 1
     conflict_free = frozenset(all_targets).difference(excluded)  # a set operation: called every round, per vehicle
     return bool(lost), conflict_free, frozenset(lost)
 
