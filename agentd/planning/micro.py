@@ -99,8 +99,8 @@ class _Search:
             self.first = problem.legs_from(sit.position)
             order, order_steps = reach_order(self.first[1])
             self.first_reach = (order_steps, prefix_masks(order))
-        skip = {v.target for v in self.prefix} | ({at} if at >= 0 else set())
-        candidates = sorted(k for k in request.candidates if k not in skip)
+        # the committed visit's target is ``at`` itself, so that is the only one to leave out
+        candidates = sorted(frozenset(request.candidates).difference((at,) if at >= 0 else ()))
         if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
             bad = [k for k in candidates if not 0 <= k < problem.n]
             raise PlanningError(f"candidate targets {bad} are not targets of the problem (0..{problem.n - 1})")
@@ -120,7 +120,6 @@ class _Search:
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
         home_m, start_time = self.home_m, self.start_time
-        allowed = sum(1 << k for k in self.candidates)  # bit k: target k may be taken
         first_m, first_steps, first_x = self.first
         first_order_steps, first_masks = self.first_reach
         leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
@@ -130,8 +129,11 @@ class _Search:
         t_obs = problem.t_obs
         gain, window_sums = problem.utility.gain, problem.utility.window_sums
         sums: list[tuple[list[float], float] | None] = [None] * problem.n
+        allowed = 0  # bit k: target k may be taken
         for k in self.candidates:
             sums[k] = window_sums(k, last_obs[k], window_end)
+            allowed |= 1 << k
+        push, pop = heapq.heappush, heapq.heappop
         by_rate = problem.rank is Rank.RATE
 
         node: _Node = (0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
@@ -164,9 +166,12 @@ class _Search:
                 k = low.bit_length() - 1
                 steps = row_steps[k]
                 done = time + steps + t_obs
-                fuel_left = fuel - burn * row_m[k]
-                if fuel_on and fuel_left - burn * home_m[k] < f_min:
-                    continue
+                if fuel_on:
+                    fuel_left = fuel - burn * row_m[k]
+                    if fuel_left - burn * home_m[k] < f_min:
+                        continue
+                else:  # no fuel model: the fuel is never read, carry it as it is
+                    fuel_left = fuel
                 lk = last_obs[k]
                 ws = sums[k]
                 if ws is not None and done > lk:  # gain's cached sums, inline (UtilityModel.window_sums)
@@ -183,10 +188,10 @@ class _Search:
                     best_merit = rate if by_rate else score
                     yield child
                 counter += 1
-                heapq.heappush(heap, (-rate, counter, child))
+                push(heap, (-rate, counter, child))
             if not heap or expansions >= max_expansions:
                 return
-            node = heapq.heappop(heap)[2]
+            node = pop(heap)[2]
 
 
 def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
