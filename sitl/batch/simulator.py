@@ -304,7 +304,10 @@ def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str =
     last_obs = [0] * problem.n
     catalogue = [timeline.index[tid] for tid in problem.ids]  # problem index -> catalogue index
     log: list[tuple[int, int, int]] = []
-    traj = np.full((horizon + 1, len(vids), 2), np.nan)  # NaN while a vehicle is not flying
+    # positions at the start of each step, gathered as rows of plain tuples and made one array at
+    # the end: a numpy item assignment per vehicle per step (~0.9 us each) cost twice as much
+    nowhere = (np.nan, np.nan)  # while a vehicle is not flying
+    rows: list[list[Point]] = []
     step_m = problem.v_step
     for t in range(horizon):
         revision = revisions.get(t)
@@ -314,9 +317,7 @@ def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str =
             catalogue = [timeline.index[tid] for tid in problem.ids]
             step_m = problem.v_step
             strategy.reconfigure(problem, vehicles=frozenset(fleet), now=t)
-        for i, vid in enumerate(vids):
-            if vid in fleet:
-                traj[t, i] = fleet[vid].position
+        rows.append([fleet[vid].position if vid in fleet else nowhere for vid in vids])
         free = any(not v.itinerary.committed for v in fleet.values())
         if revision is not None or (epoch == "event" and free) or (epoch == "periodic" and t % problem.epoch_steps == 0):
             situations = {vid: _situation(v) for vid, v in fleet.items()}
@@ -344,9 +345,8 @@ def simulate(problem: Problem, strategy: Strategy, horizon: int, *, epoch: str =
                 v.observing_until = None
                 rest = v.itinerary.visits[1:]
                 v.itinerary = Itinerary(vehicle=v.vid, visits=rest, committed=False)
-    for i, vid in enumerate(vids):
-        if vid in fleet:
-            traj[horizon, i] = fleet[vid].position
+    rows.append([fleet[vid].position if vid in fleet else nowhere for vid in vids])
+    traj = np.array(rows, dtype=float).reshape(horizon + 1, len(vids), 2)
     stats = getattr(strategy, "stats", NegotiationStats())
     return SimResult(strategy=strategy.name, horizon=horizon, log=tuple(log), trajectories=traj,
                      vehicles=tuple(vids), stats=stats)
