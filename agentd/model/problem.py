@@ -131,6 +131,10 @@ class Problem:
         self.reach_order: list[list[int]] = [order for order, _ in rows]
         self.reach_steps: list[list[int]] = [steps for _, steps in rows]
         self.reach_masks: list[list[int]] = [prefix_masks(order) for order in self.reach_order]
+        # what the micro planner reads of row ``a`` to expand a node at target ``a``, in one tuple:
+        # (leg_m[a], leg_steps[a], leg_exposure[a], reach_steps[a], reach_masks[a])
+        self.rows = [(self.leg_m[a], self.leg_steps[a], self.leg_exposure[a], self.reach_steps[a], self.reach_masks[a])
+                     for a in range(n)]
         self._legs_from: dict[tuple[float, float], tuple[list[float], list[int], list[float]]] = {}
         self.home_m: dict[int, list[float]] = {}
         at = len(index)

@@ -92,13 +92,12 @@ class _Search:
         else:
             self.start_time, self.at = request.now, (sit.at_target if sit.at_target is not None else -1)
         at = self.at
-        if at >= 0:
-            self.first = (problem.leg_m[at], problem.leg_steps[at], problem.leg_exposure[at])
-            self.first_reach = (problem.reach_steps[at], problem.reach_masks[at])
+        if at >= 0:  # the row the root is expanded from: Problem.rows' layout
+            self.first = problem.rows[at]
         else:
-            self.first = problem.legs_from(sit.position)
-            order, order_steps = reach_order(self.first[1])
-            self.first_reach = (order_steps, prefix_masks(order))
+            metres, steps, exposure = problem.legs_from(sit.position)
+            order, order_steps = reach_order(steps)
+            self.first = (metres, steps, exposure, order_steps, prefix_masks(order))
         # the committed visit's target is ``at`` itself, so that is the only one to leave out
         candidates = sorted(frozenset(request.candidates).difference((at,) if at >= 0 else ()))
         if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
@@ -120,13 +119,11 @@ class _Search:
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
         home_m, start_time = self.home_m, self.start_time
-        first_m, first_steps, first_x = self.first
-        first_order_steps, first_masks = self.first_reach
-        leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
+        rows, first = problem.rows, self.first
         max_expansions = request.max_expansions
-        orders_steps, orders_masks = problem.reach_steps, problem.reach_masks
         last_obs = request.last_obs
         t_obs = problem.t_obs
+        latest = window_end - t_obs  # the latest a visit's observation may start
         gain, window_sums = problem.utility.gain, problem.utility.window_sums
         sums: list[tuple[list[float], float] | None] = [None] * problem.n
         allowed = 0  # bit k: target k may be taken
@@ -147,19 +144,13 @@ class _Search:
                 return
             expansions += 1
             utility0, exposure0, metres0, time, at, fuel, mask, _, _ = node
-            if at >= 0:
-                row_m, row_steps, row_x = leg_m[at], leg_steps[at], leg_x[at]
-                order_steps, order_masks = orders_steps[at], orders_masks[at]
-            else:
-                row_m, row_steps, row_x = first_m, first_steps, first_x
-                order_steps, order_masks = first_order_steps, first_masks
-            # A child must complete inside the window: steps <= reach (time + steps + t_obs <=
-            # window_end). The targets within reach are a prefix of the row ordered by leg time,
+            row_m, row_steps, row_x, order_steps, order_masks = rows[at] if at >= 0 else first
+            # A child must complete inside the window: steps <= latest - time (time + steps +
+            # t_obs <= window_end). The targets within reach are a prefix of the row ordered by leg time,
             # found by bisection and named by one bit set; less the visited ones and those not
             # allowed, its bits are the children, taken lowest first: in index order, the order
             # the children are numbered in.
-            reach = window_end - t_obs - time
-            bits = order_masks[bisect_right(order_steps, reach)] & allowed & ~mask
+            bits = order_masks[bisect_right(order_steps, latest - time)] & allowed & ~mask
             while bits:
                 low = bits & -bits
                 bits ^= low
