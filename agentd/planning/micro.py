@@ -17,12 +17,12 @@ deterministically; the daemon also cuts it at its deadline.
 Speed (the search is the cost of a batch run and of the daemon's Planning
 step): a node looks only at the targets it can still reach inside the window,
 a prefix of its row ordered by leg time (``Problem.reach_order``) found by
-bisection, or, when that prefix is not much shorter than the candidate list
-(a 20-target mission, a request with few candidates), walks the candidates
-and tests each; a child waits in the queue as a plain tuple and becomes a node only
-when it is expanded or yielded; its gain is ``UtilityModel.gain``'s cached
-sums evaluated inline (``UtilityModel.window_sums``); ``best_plan`` builds
-only the last ``Itinerary``. The children, their numbering and every float
+bisection and held as one bit set (``Problem.reach_masks``), so its children
+are the bits left after two ``&`` with the candidates and its visits (on the
+paper's mission a node has about one and a half children among some fifteen
+candidates); a node is a plain tuple, built when it is queued; its gain is
+``UtilityModel.gain``'s cached sums evaluated inline
+(``UtilityModel.window_sums``); ``best_plan`` builds only the last ``Itinerary``. The children, their numbering and every float
 are those of the plain search (tests/test_planner.py keeps one to compare).
 """
 
@@ -35,15 +35,8 @@ from typing import Callable, Iterator, Sequence
 
 from agentd.errors import PlanningError
 from agentd.model.mission import Rank
-from agentd.model.problem import Problem, reach_order
+from agentd.model.problem import Problem, prefix_masks, reach_order
 from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
-
-# A node intersects the reachable prefix of its row with the candidates (and sorts it) only when
-# the prefix is at least this much shorter than the candidate list; otherwise it walks the
-# candidates and tests each. The set operation and the sort cost about as much as testing a
-# dozen or so candidates (bench/bench_planner.py's missions: 16 against 0 saves a further 6-7%).
-_PREFIX_MARGIN = 16
-
 
 @dataclass(frozen=True, kw_only=True)
 class PlanRequest:
@@ -60,31 +53,22 @@ class PlanRequest:
             raise PlanningError(f"max_expansions must be >= 1, got {self.max_expansions}")
 
 
-class _Node:
-    """A partial itinerary; its visits are kept as a parent chain and built only for the itineraries yielded."""
+# A search node is a plain tuple, the cheapest thing Python builds: on the paper's mission most
+# queued children are expanded, and a slotted class's __init__ per node was ~9% of a batch run:
+# (utility, exposure, metres, time, at, fuel, mask, arrive, parent), where ``time`` is when the
+# last visit's observation completes (or the start), ``at`` the last visit's target (or where
+# the search starts, -1 for a free position), ``mask`` has bit k set for each target among the
+# visits, and ``parent`` is the node it extends (None for the root, whose fields are no visit).
+_Node = tuple
 
-    __slots__ = ("utility", "exposure", "metres", "time", "at", "fuel", "mask", "arrive", "parent")
 
-    def __init__(self, utility: float, exposure: float, metres: float, time: int, at: int, fuel: float, mask: int,
-                 arrive: int, parent: "_Node | None") -> None:
-        self.utility = utility
-        self.exposure = exposure
-        self.metres = metres
-        self.time = time  # when the last visit's observation completes (or the start)
-        self.at = at  # the last visit's target (or where the search starts, -1 for a free position)
-        self.fuel = fuel
-        self.mask = mask  # bit k: target k is among the visits
-        self.arrive = arrive
-        self.parent = parent  # None for the root, whose own fields are not a visit
-
-    def visits(self) -> tuple[Visit, ...]:
-        """The visits from the root to this node, in order."""
-        chain: list[Visit] = []
-        node: _Node | None = self
-        while node is not None and node.parent is not None:
-            chain.append(Visit(target=node.at, arrive=node.arrive, done=node.time))
-            node = node.parent
-        return tuple(reversed(chain))
+def _visits(node: _Node) -> tuple[Visit, ...]:
+    """The visits from the root to ``node``, in order (its parent chain)."""
+    chain: list[Visit] = []
+    while node[8] is not None:
+        chain.append(Visit(target=node[4], arrive=node[7], done=node[3]))
+        node = node[8]
+    return tuple(reversed(chain))
 
 
 class _Search:
@@ -108,82 +92,77 @@ class _Search:
         else:
             self.start_time, self.at = request.now, (sit.at_target if sit.at_target is not None else -1)
         at = self.at
-        if at >= 0:
-            self.first = (problem.leg_m[at], problem.leg_steps[at], problem.leg_exposure[at])
-            self.first_order = (problem.reach_order[at], problem.reach_steps[at])
+        if at >= 0:  # the row the root is expanded from: Problem.rows' layout
+            self.first = problem.rows[at]
         else:
-            self.first = problem.legs_from(sit.position)
-            self.first_order = reach_order(self.first[1])
-        skip = {v.target for v in self.prefix} | ({at} if at >= 0 else set())
-        candidates = sorted(k for k in request.candidates if k not in skip)
+            metres, steps, exposure = problem.legs_from(sit.position)
+            order, order_steps = reach_order(steps)
+            self.first = (metres, steps, exposure, order_steps, prefix_masks(order))
+        # the committed visit's target is ``at`` itself, so that is the only one to leave out
+        candidates = sorted(frozenset(request.candidates).difference((at,) if at >= 0 else ()))
         if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
             bad = [k for k in candidates if not 0 <= k < problem.n]
             raise PlanningError(f"candidate targets {bad} are not targets of the problem (0..{problem.n - 1})")
         self.candidates = candidates
 
     def itinerary(self, node: _Node) -> Itinerary:
-        return Itinerary(vehicle=self.vid, visits=self.prefix + node.visits(), committed=bool(self.prefix),
-                         utility=node.utility, exposure=node.exposure, flight_m=node.metres,
-                         span=node.time - self.start_time)
+        utility, exposure, metres, time = node[:4]
+        return Itinerary(vehicle=self.vid, visits=self.prefix + _visits(node), committed=bool(self.prefix),
+                         utility=utility, exposure=exposure, flight_m=metres, span=time - self.start_time)
 
     def improving(self, stop: Callable[[], bool] | None) -> Iterator[_Node]:
         """The root, then every node whose merit beats the best so far, in the order they are found.
 
-        The queue holds ``(-rate, counter, parent, target, utility, exposure)``: a
-        child becomes a ``_Node`` only when it is expanded or yielded, most never are.
+        The queue holds ``(-rate, counter, child)``.
         """
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
-        home_m, start_time, candidates = self.home_m, self.start_time, self.candidates
-        allowed, n_candidates = frozenset(candidates), len(candidates)
-        first_m, first_steps, first_x = self.first
-        first_order, first_order_steps = self.first_order
-        leg_m, leg_steps, leg_x = problem.leg_m, problem.leg_steps, problem.leg_exposure
+        home_m, start_time = self.home_m, self.start_time
+        rows, first = problem.rows, self.first
         max_expansions = request.max_expansions
-        orders, orders_steps = problem.reach_order, problem.reach_steps
         last_obs = request.last_obs
         t_obs = problem.t_obs
+        latest = window_end - t_obs  # the latest a visit's observation may start
         gain, window_sums = problem.utility.gain, problem.utility.window_sums
         sums: list[tuple[list[float], float] | None] = [None] * problem.n
+        allowed = 0  # bit k: target k may be taken
         for k in self.candidates:
             sums[k] = window_sums(k, last_obs[k], window_end)
+            allowed |= 1 << k
+        push, pop = heapq.heappush, heapq.heappop
         by_rate = problem.rank is Rank.RATE
 
-        node = _Node(0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
+        node: _Node = (0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
         best_merit = 0.0
         yield node
         counter = 0
-        heap: list[tuple[float, int, _Node, int, float, float]] = []
+        heap: list[tuple[float, int, _Node]] = []
         expansions = 0
         while True:  # node: the root first, then the best of the queue
             if stop is not None and stop():
                 return
             expansions += 1
-            at, time, fuel, utility0, exposure0 = node.at, node.time, node.fuel, node.utility, node.exposure
-            if at >= 0:
-                row_m, row_steps, row_x = leg_m[at], leg_steps[at], leg_x[at]
-                order, order_steps = orders[at], orders_steps[at]
-            else:
-                row_m, row_steps, row_x = first_m, first_steps, first_x
-                order, order_steps = first_order, first_order_steps
-            # A child must complete inside the window: steps <= reach (time + steps + t_obs <=
-            # window_end). The targets within reach are a prefix of the row ordered by leg time,
-            # found by bisection; the node walks whichever is shorter, that prefix intersected
-            # with the candidates (many targets, few in reach) or the candidates themselves (few
-            # candidates), in index order either way: the order the children are numbered in.
-            reach = window_end - t_obs - time
-            within = bisect_right(order_steps, reach)
-            mask = node.mask
-            short = within + _PREFIX_MARGIN < n_candidates
-            for k in (sorted(allowed.intersection(order[:within])) if short else candidates):
+            utility0, exposure0, metres0, time, at, fuel, mask, _, _ = node
+            row_m, row_steps, row_x, order_steps, order_masks = rows[at] if at >= 0 else first
+            # A child must complete inside the window: steps <= latest - time (time + steps +
+            # t_obs <= window_end). The targets within reach are a prefix of the row ordered by leg time,
+            # found by bisection and named by one bit set; less the visited ones and those not
+            # allowed, its bits are the children, taken lowest first: in index order, the order
+            # the children are numbered in.
+            bits = order_masks[bisect_right(order_steps, latest - time)] & allowed & ~mask
+            while bits:
+                low = bits & -bits
+                bits ^= low
+                k = low.bit_length() - 1
                 steps = row_steps[k]
-                if steps > reach or mask >> k & 1:
-                    continue
                 done = time + steps + t_obs
-                fuel_left = fuel - burn * row_m[k]
-                if fuel_on and fuel_left - burn * home_m[k] < f_min:
-                    continue
+                if fuel_on:
+                    fuel_left = fuel - burn * row_m[k]
+                    if fuel_left - burn * home_m[k] < f_min:
+                        continue
+                else:  # no fuel model: the fuel is never read, carry it as it is
+                    fuel_left = fuel
                 lk = last_obs[k]
                 ws = sums[k]
                 if ws is not None and done > lk:  # gain's cached sums, inline (UtilityModel.window_sums)
@@ -195,22 +174,15 @@ class _Search:
                 exposure = exposure0 + row_x[k]
                 score = utility - exposure
                 rate = score / (done - start_time + 1)
+                child = (utility, exposure, metres0 + row_m[k], done, k, fuel_left, mask | low, time + steps, node)
                 if (rate if by_rate else score) > best_merit:
                     best_merit = rate if by_rate else score
-                    arrive = time + steps
-                    yield _Node(utility, exposure, node.metres + row_m[k], done, k, fuel_left, node.mask | (1 << k),
-                                arrive, node)
+                    yield child
                 counter += 1
-                heapq.heappush(heap, (-rate, counter, node, k, utility, exposure))
+                push(heap, (-rate, counter, child))
             if not heap or expansions >= max_expansions:
                 return
-            # the next node to expand, made from its parent by the arithmetic of its expansion above
-            _, _, parent, k, utility, exposure = heapq.heappop(heap)
-            at = parent.at
-            row_m, row_steps = (leg_m[at], leg_steps[at]) if at >= 0 else (first_m, first_steps)
-            arrive = parent.time + row_steps[k]
-            node = _Node(utility, exposure, parent.metres + row_m[k], arrive + t_obs, k, parent.fuel - burn * row_m[k],
-                         parent.mask | (1 << k), arrive, parent)
+            node = pop(heap)[2]
 
 
 def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
