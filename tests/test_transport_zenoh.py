@@ -210,6 +210,27 @@ def test_a_burst_is_delivered_in_order_on_few_loop_wakeups():
     run(main())
 
 
+def test_without_loopback_a_transport_never_hears_its_own_publications():
+    """The daemon opens its transport with ``loopback=False``: its own proposals, states and observations go to
+    the peers only, not back through its own wildcard subscriptions (a callback and a decode per publish)."""
+    async def main():
+        a, b = await mesh(2)
+        c = ZenohTransport(a.session, asyncio.get_running_loop(), loopback=False)  # a's session, without loopback
+        try:
+            mine, theirs = [], []
+            a.subscribe(K.obs(), lambda k, p: mine.append(p))
+            b.subscribe(K.obs(), lambda k, p: theirs.append(p))
+            await propagated(a, b)
+            await c.publish(K.obs(1), b"quiet")
+            await a.publish(K.obs(1), b"echoed")
+            await until(lambda: theirs == [b"quiet", b"echoed"], 3.0)
+            await asyncio.sleep(0.2)
+            assert mine == [b"echoed"]  # a hears its own loopback publication, not c's
+        finally:
+            await close_all([b, a])
+    run(main())
+
+
 def test_overflow_is_bounded_and_counted():
     async def main():
         a, b = await mesh(2)

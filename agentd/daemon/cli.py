@@ -189,7 +189,8 @@ async def run(cfg, network) -> int:  # type: ignore[no-untyped-def]
         o = stored.mission.get("origin", {})
         origin = GeoOrigin(lat=float(o.get("lat", 0.0)), lon=float(o.get("lon", 0.0)), alt=float(o.get("alt", 0.0)))
     transport = await ZenohTransport.open(make_config(cfg.zenoh_config, listen=cfg.listen, connect=cfg.connect,
-                                                      acl_file=cfg.zenoh_acl))
+                                                      acl_file=cfg.zenoh_acl),
+                                          loopback=False)  # the daemon never reads back what it publishes
     autopilot = Autopilot(cfg.mavlink_url, origin=origin, source_system=companion_system_id(cfg.vehicle_id),
                           target_system=cfg.vehicle_id)
     vehicle_key = load_signing_key(cfg.vehicle_key) if cfg.vehicle_key is not None else None

@@ -113,8 +113,12 @@ def config_value(config: zenoh.Config, path: str) -> Any:
 class ZenohTransport:
     """:class:`agentd.transport.base.Transport` over one Zenoh session."""
 
-    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop, *, max_pending: int = 10_000) -> None:
+    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop, *, max_pending: int = 10_000,
+                 loopback: bool = True) -> None:
         self.session = session
+        # False: what we publish goes to remote subscribers only, never back to our own session's (the daemon
+        # drops its own messages anyway; delivering them cost a callback, a hand-off and a decode per publish)
+        self.loopback = loopback
         self.loop = loop
         self.closed = False
         self.counters = new_counters()
@@ -130,15 +134,19 @@ class ZenohTransport:
         self.received_at: float | None = None
 
     @classmethod
-    async def open(cls, config: zenoh.Config | None = None, **config_args: Any) -> ZenohTransport:
-        """Open a session (in a worker thread: Zenoh may wait for endpoints) bound to the running loop."""
+    async def open(cls, config: zenoh.Config | None = None, *, loopback: bool = True,
+                   **config_args: Any) -> ZenohTransport:
+        """Open a session (in a worker thread: Zenoh may wait for endpoints) bound to the running loop.
+
+        ``loopback=False``: our publications skip our own subscribers (``__init__``).
+        """
         loop = asyncio.get_running_loop()
         cfg = config if config is not None else make_config(**config_args)
         try:
             session = await asyncio.to_thread(zenoh.open, cfg)
         except zenoh.ZError as e:
             raise TransportError(f"cannot open a Zenoh session: {e}") from None
-        return cls(session, loop)
+        return cls(session, loop, loopback=loopback)
 
     # --- from Zenoh threads to the loop ---
 
@@ -199,6 +207,10 @@ class ZenohTransport:
         self._decls.append(decl)
         return decl
 
+    @property
+    def _destination(self) -> zenoh.Locality:
+        return zenoh.Locality.ANY if self.loopback else zenoh.Locality.REMOTE
+
     # --- the Transport interface ---
 
     def _check_open(self) -> None:
@@ -212,11 +224,12 @@ class ZenohTransport:
         try:
             pub = self._publishers.get(key)
             if pub is None and len(self._publishers) < MAX_PUBLISHERS:
-                pub = self._publishers[key] = self.session.declare_publisher(key, express=True)
+                pub = self._publishers[key] = self.session.declare_publisher(key, express=True,
+                                                                             allowed_destination=self._destination)
             if pub is not None:
                 pub.put(bytes(payload))
             else:
-                self.session.put(key, bytes(payload), express=True)
+                self.session.put(key, bytes(payload), express=True, allowed_destination=self._destination)
         except zenoh.ZError as e:
             raise TransportError(f"publish on {key} failed: {e}") from None
         self.counters["published"] += 1
