@@ -295,8 +295,8 @@ class VehicleState:
     # vehicle takes the later of its own and its peers', so the halves of a healed cut plan from equal knowledge.
     seen: tuple[int, ...] = ()
     # Identity on: the sender's link key (X25519 public, 32 bytes) for this process's life. The state's signature
-    # vouches for it; each pair of vehicles derives a shared key from theirs and tags proposals with it
-    # (agentd.security.LinkKeys) instead of signing them. None with identity off.
+    # vouches for it; each pair of vehicles derives a shared key from theirs and tags its messages with it beside
+    # the signature, so a peer checks a tag instead of the signature (agentd.security.LinkKeys). None with identity off.
     kx: bytes | None = None
 
     def __post_init__(self) -> None:
