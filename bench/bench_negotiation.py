@@ -282,8 +282,10 @@ def fly(n: int, seconds: float, speedup: float, workdir: Path, loaded_pings: int
     if used and window > 0:
         epoch_wall = mission_epoch_s(workdir / f"example-{n}.yaml") / speedup
         per_s = sum(used) / len(used) / window
-        out["agentd_cpu"] = {"percent_of_a_core": round(100 * per_s, 2), "ms_per_epoch": round(1000 * per_s * epoch_wall, 2),
-                             "epoch_wall_s": epoch_wall, "fleet_percent_of_machine": round(100 * sum(used) / window / (os.cpu_count() or 1), 1)}
+        machine_share = sum(used) / window / (os.cpu_count() or 1)
+        out["agentd_cpu"] = {"percent_of_a_core": round(100 * per_s, 2),
+                             "ms_per_epoch": round(1000 * per_s * epoch_wall, 2), "epoch_wall_s": epoch_wall,
+                             "fleet_percent_of_machine": round(100 * machine_share, 1)}
     rows: list[dict[str, Any]] = []
     kinds = set()
     for vid, s in st.items():

@@ -22,7 +22,8 @@ are the bits left after two ``&`` with the candidates and its visits (on the
 paper's mission a node has about one and a half children among some fifteen
 candidates); a node is a plain tuple, built when it is queued; its gain is
 ``UtilityModel.gain``'s cached sums evaluated inline
-(``UtilityModel.window_sums``); ``best_plan`` builds only the last ``Itinerary``. The children, their numbering and every float
+(``UtilityModel.window_sums``); ``best_plan`` builds only the last
+``Itinerary``. The children, their numbering and every float
 are those of the plain search (tests/test_planner.py keeps one to compare).
 """
 
