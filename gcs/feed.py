@@ -73,11 +73,11 @@ class Feed:
     def _decoded(self, key: str, payload: bytes, kind: type) -> Any:
         """A ``kind`` message of the key's vehicle, signed by it when the mission lists vehicle keys; else dropped."""
         try:
-            env = wire.decode_envelope(payload)
-            msg = wire.decode(payload)
+            env = wire.decode_envelope(payload)  # once: the message and what its signature covers
         except PeerProtocolError as e:
             self._drop(key, str(e))
             return None
+        msg = env.message
         info = self.link.keys.parse(key)
         if not isinstance(msg, kind) or info is None or getattr(msg, "vehicle", None) != info.vehicle:
             self._drop(key, f"expected a {kind.TYPE} from the vehicle of the key, got {msg.TYPE}")
