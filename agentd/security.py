@@ -297,15 +297,16 @@ class LinkKeys:
     """Pairwise link keys between vehicles, and the per-recipient tags a peer checks instead of the signature.
 
     Why: an Ed25519 check costs 120-220 us on these machines and a daemon checked one for every peer message:
-    at 16 vehicles, 40% of its event loop's time went to ``verify``. A keyed BLAKE2b tag costs about 1 us.
+    at 16 vehicles, 40% of its event loop's time went to ``verify``. Checking a keyed BLAKE2b tag costs about
+    10 us (packing the body and one hash; bench/bench_identity.py).
 
     How: each daemon draws an X25519 key pair when it starts (never stored: a restart draws a new one) and
     announces the public half in its states (``VehicleState.kx``), which its Ed25519 key signs. For a pair of
     vehicles both derive ``K = BLAKE2b(X25519(own private, peer public) | fleet | lo id | hi id | lo public |
     hi public)`` (lo/hi: the two vehicles in ascending id order). A message from i carries, for each peer j it
-    holds a key with, ``BLAKE2b-128(key=K, i | j | canonical(type, body))``: only i and j can make it, it names
-    its direction (j cannot pass i's tag off as its own) and it covers the body the signature covers (packed
-    as it goes on the wire, ``wire.tag_bytes``: no sorting, so checking one costs a msgpack pack and a hash).
+    holds a key with, ``BLAKE2b-128(key=K, i | j | wire.tag_bytes(type, body))``: only i and j can make it, it
+    names its direction (j cannot pass i's tag off as its own) and it covers the body the signature covers
+    (packed as it goes on the wire rather than as ``canonical`` sorts it, so neither side sorts).
 
     Every message stays signed too, so the GCS and a peer without the pair key yet (just started, or i
     restarted and drew a new key) check the signature as before; a receiver whose tag checks out skips it.
@@ -337,11 +338,6 @@ class LinkKeys:
         self._keys[peer] = hashlib.blake2b(material, digest_size=32, person=_LINK_PERSON).digest()
         self._peer_public[peer] = public
         return True
-
-    def forget(self, peer: int) -> None:
-        """Drop ``peer``'s key (it is no longer in the mission)."""
-        self._keys.pop(peer, None)
-        self._peer_public.pop(peer, None)
 
     def peers(self) -> list[int]:
         """The peers we hold a pair key with, ascending."""

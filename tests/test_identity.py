@@ -15,6 +15,7 @@ tests/test_fleet_spoofing.py.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import json
 import subprocess
@@ -131,8 +132,7 @@ def test_link_keys_give_each_pair_one_key_and_a_tag_only_that_pair_can_make() ->
         one.learn(4, bytes(32))  # a low-order point: no shared secret
     with pytest.raises(ValueError):
         one.learn(4, b"short")
-    one.forget(3)
-    assert one.peers() == [2]
+    assert one.peers() == [2, 3]  # the bad keys left nothing behind
 
 
 def test_a_tagged_message_still_carries_the_signature_every_other_reader_checks(tmp_path: Path) -> None:
@@ -186,6 +186,22 @@ def _agent(tmp_path: Path, hub: MemoryHub, mission: Mission, key: SigningKey | N
     return agent, store
 
 
+@contextlib.asynccontextmanager
+async def _flying(tmp_path: Path, hub: MemoryHub, mission: Mission,  # type: ignore[no-untyped-def]
+                  key: SigningKey | None):
+    """``_agent`` running with its fake autopilot reporting; stopped, and its store closed, on the way out."""
+    agent, store = _agent(tmp_path, hub, mission, key)
+    reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
+    running = asyncio.create_task(agent.run())  # starts at the first await inside the block
+    try:
+        yield agent, store
+    finally:
+        agent.stop()
+        await asyncio.wait_for(running, 5.0)
+        reporting.cancel()
+        store.close()
+
+
 def test_only_what_a_vehicle_signed_counts_and_a_token_alone_is_no_presence(tmp_path: Path) -> None:
     keys = vehicle_keys(tmp_path)
     mission = keyed(load_mission(EXAMPLE), keys)
@@ -197,11 +213,8 @@ def test_only_what_a_vehicle_signed_counts_and_a_token_alone_is_no_presence(tmp_
         heard: list[bytes] = []
         attacker.subscribe(k.proposal(1), lambda key, payload: heard.append(payload))
         attacker.subscribe(k.state(1), lambda key, payload: heard.append(payload))
-        agent, store = _agent(tmp_path, hub, mission, keys[1])
-        reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
-        running = asyncio.create_task(agent.run())
-        c = agent.counters
-        try:
+        async with _flying(tmp_path, hub, mission, keys[1]) as (agent, store):
+            c = agent.counters
             await until(lambda: len(heard) >= 3, 5.0, what="vehicle 1 publishing")
             ours = PeerKeys(mission.vehicle_keys())
             for payload in heard:  # what it publishes carries its own signature
@@ -258,11 +271,6 @@ def test_only_what_a_vehicle_signed_counts_and_a_token_alone_is_no_presence(tmp_
             token2.close()
             ghost3.close()
             assert c["loop_restarts"] == 0
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
 
     asyncio.run(asyncio.wait_for(go(), 40.0))
 
@@ -281,11 +289,8 @@ def test_a_peer_holding_our_pair_key_is_checked_by_its_tag_and_nothing_else_gets
         peer, attacker = hub.transport(2), hub.transport("attacker")
         ours: list[wire.Envelope] = []
         peer.subscribe(k.state(1), lambda key, payload: ours.append(wire.decode_envelope(payload)))
-        agent, store = _agent(tmp_path, hub, mission, keys[1])
-        reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
-        running = asyncio.create_task(agent.run())
-        c = agent.counters
-        try:
+        async with _flying(tmp_path, hub, mission, keys[1]) as (agent, store):
+            c = agent.counters
             await until(lambda: bool(ours), 5.0, what="vehicle 1's first state")
             kx1 = ours[-1].message.kx  # type: ignore[union-attr]
             assert kx1 is not None and ours[-1].tags is None  # it knows no pair key yet: signed only
@@ -317,11 +322,6 @@ def test_a_peer_holding_our_pair_key_is_checked_by_its_tag_and_nothing_else_gets
                         what="the altered and the replayed proposal refused")
             assert agent.inbox.latest[2].itinerary.utility == 1.0 and c.get("peer_tags_checked", 0) == 2
             assert c["loop_restarts"] == 0
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
 
     asyncio.run(asyncio.wait_for(go(), 40.0))
 
@@ -410,19 +410,16 @@ def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path,
 
     async def go() -> tuple[list[dict], list[dict]]:  # type: ignore[type-arg]
         hub = MemoryHub()
-        agent, store = _agent(tmp_path, hub, mission, keys[1])
-        reporting = asyncio.create_task(agent.autopilot.report())  # type: ignore[attr-defined]
-        running = asyncio.create_task(agent.run())
-        forger = hub.transport("forger")
+        async with _flying(tmp_path, hub, mission, keys[1]) as (agent, store):
+            forger = hub.transport("forger")
 
-        def forged(vid: int, key: SigningKey | None) -> bytes:
-            msg = wire.StatusReply(vehicle=vid, t=agent.clock.now(), status={"vehicle": vid, "mode": "FORGED"})
-            return sign_peer(msg, key) if key is not None else wire.encode(msg)
+            def forged(vid: int, key: SigningKey | None) -> bytes:
+                msg = wire.StatusReply(vehicle=vid, t=agent.clock.now(), status={"vehicle": vid, "mode": "FORGED"})
+                return sign_peer(msg, key) if key is not None else wire.encode(msg)
 
-        forger.queryable(k.status(1), lambda key, payload: forged(1, None))  # hides vehicle 1's counters
-        forger.queryable(k.status(2), lambda key, payload: forged(2, keys[3]))  # vehicle 3 speaking for 2
-        docs = []
-        try:
+            forger.queryable(k.status(1), lambda key, payload: forged(1, None))  # hides vehicle 1's counters
+            forger.queryable(k.status(2), lambda key, payload: forged(2, keys[3]))  # vehicle 3 speaking for 2
+            docs = []
             await until(lambda: agent.beliefs.mission is not None, 5.0, what="vehicle 1 flying its mission")
             for i, trusted in enumerate((path, EXAMPLE)):  # the keyed mission; the same without keys (identity off)
                 out = io.StringIO()
@@ -433,11 +430,6 @@ def test_gcs_status_shows_a_daemon_only_as_its_signed_reply_says(tmp_path: Path,
                 argv = ["status", "--json", "--timeout", "2", "--mission", str(trusted)]
                 assert await commands.run(argv, opener=opener, out=out) == 0  # type: ignore[arg-type]
                 docs.append(json.loads(out.getvalue()))
-        finally:
-            agent.stop()
-            await asyncio.wait_for(running, 5.0)
-            reporting.cancel()
-            store.close()
         return docs[0], docs[1]
 
     keyed_doc, plain_doc = asyncio.run(asyncio.wait_for(go(), 40.0))

@@ -105,7 +105,8 @@ class Agent(Inbound, Catchup):
         self.counters: dict[str, int] = {"dropped_messages": 0, "rejected_gcs": 0, "revision_mismatch": 0,
                                          "observations_published": 0, "missions_accepted": 0, "catchup_queries": 0,
                                          "belief_revision_errors": 0, "loop_restarts": 0,
-                                         "store_write_errors": 0}
+                                         "store_write_errors": 0, "peer_tags_checked": 0,
+                                         "peer_signatures_checked": 0}
         self.counters.update({k: v for k, v in store.load_counters().items()
                               if k in self.counters or k.startswith(("dropped_", "rejected_"))})  # by-reason counts
         self._obs_seq = 0

@@ -155,14 +155,14 @@ class Inbound(Host):
                            plausibility.UNKNOWN_VEHICLE)
                 return None
             if self._tag_checks(sender, env):
-                self.counters["peer_tags_checked"] = self.counters.get("peer_tags_checked", 0) + 1
+                self.counters["peer_tags_checked"] += 1
                 return msg
             try:
                 keys.verify(env)
             except wire.MessageRejected as e:
                 self._drop(what, e)
                 return None
-            self.counters["peer_signatures_checked"] = self.counters.get("peer_signatures_checked", 0) + 1
+            self.counters["peer_signatures_checked"] += 1
         return msg
 
     def _tag_checks(self, sender: int, env: wire.Envelope) -> bool:
