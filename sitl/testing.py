@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.fleet.launcher import free_udp_ports
+from sitl.fleet.launcher import die_with_parent, free_udp_ports
 
 T = TypeVar("T")
 
@@ -192,7 +192,7 @@ class SitlProcess:
     def __enter__(self) -> SitlProcess:
         log = open(self.log_path, "wb") if self.log_path else subprocess.DEVNULL
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.DEVNULL, stderr=log,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=die_with_parent())
         return self
 
     def stop(self, timeout: float = 5.0) -> int:

@@ -218,3 +218,30 @@ def test_mission_file_gives_origin_home_speed_altitude_and_fuel():
     cfg = config_from_args(parser.parse_args(["--id", "2", "--mission", str(example), "--cruise-speed", "9",
                                               "--home", "41,15,3"]), parser)
     assert cfg.flight.cruise_speed == 9.0 and cfg.flight.home == (0.0, 0.0) and cfg.origin.lat == 41.0
+
+
+def test_a_killed_launcher_takes_its_vehicle_down() -> None:
+    """SIGKILL the process that started a sitl (as a shell's timeout or a killed test run does): the vehicle
+    stops too, rather than flying on with its ports and a core (sitl.fleet.launcher.die_with_parent)."""
+    code = ("import sys, time\nfrom sitl.testing import SitlProcess\n"
+            "s = SitlProcess(7).__enter__()\nprint(s.proc.pid, flush=True)\ntime.sleep(60)\n")
+    launcher = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                                env={**os.environ, "PYTHONPATH": os.getcwd()})
+    try:
+        child = int(launcher.stdout.readline())
+        os.kill(child, 0)  # running
+        launcher.kill()
+        launcher.wait(5)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                return
+            # the child is not ours: it is reaped by init once it exits
+            time.sleep(0.1)
+        os.kill(child, 9)
+        pytest.fail(f"sitl (pid {child}) still ran 10 s after its launcher was killed")
+    finally:
+        launcher.kill()
+        launcher.wait()

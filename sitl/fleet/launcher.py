@@ -24,6 +24,7 @@ identity") describes. ``identity=False`` runs plain unsigned links.
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import json
 import os
 import signal
@@ -64,6 +65,30 @@ def udp_free(port: int) -> bool:
             return True
         except OSError:
             return False
+
+
+PR_SET_PDEATHSIG = 1  # prctl(2) option: the signal a process gets when the thread that forked it dies
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+
+def die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that has the child get SIGTERM when its launcher dies (Linux; None elsewhere).
+
+    A fleet's processes each run in their own session (so that a terminal's Ctrl-C reaches the launcher, which
+    stops them in order), so nothing else stops them when the launcher itself is killed (SIGKILL, a test
+    runner's or a shell's timeout): they flew on, holding their ports and two cores, until someone found them.
+    The signal is tied to the launching *thread*: start fleets from a thread that outlives them.
+    """
+    if _LIBC is None:
+        return None
+    parent = os.getpid()
+
+    def arm() -> None:  # runs in the child between fork and exec: no logging, no locks
+        _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent:  # the launcher died before the prctl took effect
+            os._exit(1)
+
+    return arm
 
 
 def free_udp_ports(count: int) -> list[int]:
@@ -159,7 +184,7 @@ class Fleet:
             argv = self.netns.exec_argv(vid, argv)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=die_with_parent())
 
     def start_sitl(self, vid: int) -> None:
         argv = [sys.executable, "-m", "sitl.cli", "--id", str(vid), "--mission", str(self.mission),

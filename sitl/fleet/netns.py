@@ -29,6 +29,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sitl.fleet.launcher import die_with_parent
+
 Host = int | str  # a vehicle id, or "gcs"
 GCS = "gcs"
 SUBNETS = range(1, 251)
@@ -233,7 +235,7 @@ class Netns:
             return
         proc = subprocess.Popen(self.exec_argv(host, [sys.executable, "-m", "sitl.fleet.delayer", "--config", str(path)]),
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env=dict(os.environ), start_new_session=True)
+                                env=dict(os.environ), start_new_session=True, preexec_fn=die_with_parent())
         self._delayers[host] = proc
         line = proc.stdout.readline() if proc.stdout else ""
         if line.strip() != "ready":
