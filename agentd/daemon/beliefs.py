@@ -140,9 +140,11 @@ class Beliefs:
         fuel = self.mission.fuel
         here = self.geometry.nearest_free(self.position)
         home_m = self.problem.home_m[self.vehicle]
-        legs = [(self.geometry.distance(here, p), home_m[k]) for k, p in enumerate(self.problem.positions)]
+        # one batch query (one visibility scan and one Dijkstra for all the targets): the same lengths as a
+        # distance() call per target, at less than half the cost
+        to_targets = self.geometry.legs([(here, p) for p in self.problem.positions])
         # the target the vehicle sits on does not count: the planner never re-picks it at once
-        cheapest = min((d + h for d, h in legs if d > 1.0), default=0.0)
+        cheapest = min((d + home_m[k] for k, (_, d) in enumerate(to_targets) if d > 1.0), default=0.0)
         return fuel.f_min + fuel.burn_per_m * cheapest
 
     def seen(self) -> tuple[int, ...]:
