@@ -40,6 +40,21 @@ from agentd.errors import PeerProtocolError
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 256 * 1024  # bytes; larger payloads are rejected before unpacking
+
+STATE_PERIOD_S = 0.5  # wall seconds between a vehicle's states (AgentConfig.state_period_s), in a fleet of up to 8
+# Peer states a second one daemon hears at most: a larger fleet stretches every vehicle's state period to keep
+# its peers' states within it. The vehicles share one radio channel, whose load grows with the square of the
+# fleet (every state goes to every peer, tagged for each): 16 vehicles at 2 Hz made 480 state deliveries a
+# second of ~950 bytes (3.6 Mbit/s), and states were two thirds of a daemon's inbound work. A state is the
+# fleet's position report and link probe: at about 1 Hz it still lands several times per decision epoch.
+STATE_RATE_BUDGET = 14.0
+
+
+def state_period_s(vehicles: int, base: float = STATE_PERIOD_S) -> float:
+    """Wall seconds between one vehicle's states in a fleet of ``vehicles``: ``base``, or longer when the
+    ``vehicles - 1`` peers' states would exceed :data:`STATE_RATE_BUDGET` a second (16 vehicles: 1.07 s)."""
+    return max(base, (vehicles - 1) / STATE_RATE_BUDGET)
+
 MAX_ID = 128  # characters in a target id, mode, intention or sender name
 MAX_ITINERARY = 512  # visits in one proposal
 MAX_DEPTH = 32  # nesting of free-form maps (mission, args, status)

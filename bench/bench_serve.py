@@ -3,7 +3,8 @@
 A real ``gcs serve`` process (real Zenoh, real aiohttp, one headless Chromium
 page open, as an operator would have it) watches a *synthetic* fleet: one
 process that speaks the vehicle side over Zenoh for 16 vehicles (liveliness
-tokens, a ``state`` every 0.5 s each as agentd publishes it, a full-sized
+tokens, a ``state`` every 0.5 s each: twice what agentd sends in a 16-vehicle fleet
+(``wire.state_period_s``), so the figures err on the heavy side; a full-sized
 status reply to every query, an observation now and then) on a 200-target
 mission. A real 16-vehicle agentd fleet would not fit the shared 2-core
 machine next to the browser; the server cannot tell the difference, its code

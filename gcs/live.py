@@ -4,7 +4,7 @@ Theory of operation. :class:`FleetView` is fed what the GCS hears (vehicle
 ``state`` messages, observations, status replies, liveliness changes, the
 mission and the zones in force) and renders one JSON-ready *frame* on demand.
 A vehicle once seen is never dropped: it is shown ``lost`` when its liveliness
-token went away or its last state is older than :data:`LOST_AFTER_S`.
+token went away or its last state is older than :data:`LOST_AFTER_PERIODS` state periods.
 
 Idleness and ECI. A target's idleness is mission time since its last
 completed observation heard by the GCS. Observations before the server started
@@ -26,7 +26,7 @@ from agentd.model.eci import EventModel
 from agentd.model.mission import Mission
 from agentd.geo import _DEG_PER_M, geo_to_enu
 
-LOST_AFTER_S = 1.5  # wall seconds without a state: agentd publishes one every 0.5 s
+LOST_AFTER_PERIODS = 3  # state periods without a state (wire.state_period_s: 0.5 s, longer in a fleet of more than 8)
 TRAIL_POINTS = 20  # positions kept per vehicle for its trail (a state every 0.5 s)
 TRAIL_MIN_STEP_M = 2.0  # a new trail point only after the vehicle moved this far
 MAX_VEHICLES = 255  # MAVLink system ids
@@ -175,10 +175,14 @@ class FleetView:
                     out.append([round(e, 1), round(n, 1)])
         return out
 
+    def lost_after_s(self) -> float:
+        """Wall seconds without a state before a vehicle shows LOST: a few of its fleet's state periods."""
+        return LOST_AFTER_PERIODS * wire.state_period_s(len(self.mission.vehicles) if self.mission is not None else 1)
+
     def _vehicle(self, t: VehicleTrack, wall: float) -> dict[str, Any]:
         s, st = t.state, t.status
         age = None if t.state_wall is None else max(0.0, wall - t.state_wall)
-        lost = not t.alive or age is None or age > LOST_AFTER_S
+        lost = not t.alive or age is None or age > self.lost_after_s()
         raw = st.get("counters")
         # the panel's columns first, then whatever else the vehicle counts (agentd gains counters over time)
         counters = {k: raw[k] for k in (*COUNTERS, *sorted(map(str, raw)))[:MAX_COUNTERS]

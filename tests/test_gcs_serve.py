@@ -28,7 +28,7 @@ from agentd.transport.keys import Keys
 from gcs import actions, commands, messages
 from gcs.errors import ActionRefused
 from gcs.link import Link
-from gcs.live import LOST_AFTER_S, FleetView
+from gcs.live import FleetView
 from gcs.serve import run_server
 from gcs.serve_cli import ServeOptions
 from gcs.config import GcsConfig
@@ -67,11 +67,21 @@ def test_frame_shows_vehicles_with_heading_trail_and_lost_after_silence() -> Non
     assert (v1["id"], v1["position"], v1["heading"], v1["lost"]) == (1, [0.0, 10.0], 0.0, False)
     assert v1["trail"] == [[0.0, 0.0], [0.0, 10.0]]
     assert v2["lost"] is False
-    later = view.frame(wall=100.5 + LOST_AFTER_S + 0.1)
+    later = view.frame(wall=100.5 + view.lost_after_s() + 0.1)
     assert [v["lost"] for v in later["vehicles"]] == [True, True]  # silent vehicles are kept, shown lost
     view.on_state(state(2, 51.0, 50.0), wall=102.5)
     view.on_alive(1, False)
     assert [(v["id"], v["lost"]) for v in view.frame(wall=102.6)["vehicles"]] == [(1, True), (2, False)]
+
+
+def test_a_large_fleet_is_lost_after_its_longer_state_period() -> None:
+    """16 vehicles publish a state every 1.07 s (wire.state_period_s): one missed state is no LOST."""
+    homes = [replace(MISSION.vehicles[0], id=i, home=(30.0 * i, 30.0)) for i in range(1, 17)]
+    view = FleetView(replace(MISSION, vehicles=tuple(homes)))
+    assert view.lost_after_s() == pytest.approx(3 * 15 / 14)
+    view.on_state(state(1, 0.0, 0.0), wall=100.0)
+    assert view.frame(wall=102.2)["vehicles"][0]["lost"] is False  # two periods without a state
+    assert view.frame(wall=103.3)["vehicles"][0]["lost"] is True
 
 
 def test_observation_drops_idleness_and_eci_of_that_target_only() -> None:

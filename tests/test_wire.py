@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agentd.errors import PeerProtocolError
+from agentd import wire
 from agentd.wire import (MAX_CONSTRAINTS, MAX_PAYLOAD, Command, ConstraintSet, MessageRejected, MissionOffer,
                          Observation, Proposal, StatusQuery, StatusReply, VehicleState, Visit, canonical, decode,
                          decode_envelope, encode, tag_bytes, to_body)
@@ -368,3 +369,11 @@ def test_canonical_bytes_sort_every_map_and_keep_every_list() -> None:
                              use_bin_type=True)
     assert canonical("t", body) == expected
     assert canonical("t", dict(reversed(list(body.items())))) == expected
+
+
+def test_state_period_stretches_past_eight_vehicles() -> None:
+    """A daemon hears at most STATE_RATE_BUDGET peer states a second: 2 Hz up to 8 vehicles, then slower."""
+    assert [wire.state_period_s(n) for n in (1, 4, 8)] == [0.5, 0.5, 0.5]
+    assert wire.state_period_s(16) == pytest.approx(15 / 14)
+    assert wire.state_period_s(16, base=2.0) == 2.0  # a longer configured period is kept
+    assert all((n - 1) / wire.state_period_s(n) <= wire.STATE_RATE_BUDGET + 1e-9 for n in range(1, 256))

@@ -272,9 +272,15 @@ class Agent(Inbound, Catchup):
             if self.beliefs.mission is mission:
                 self.queue.put_nowait(EpochTick(epoch=nxt))
 
+    def state_period_s(self) -> float:
+        """Wall seconds between our states: ``config.state_period_s``, stretched in a large fleet
+        (``wire.state_period_s``: every peer's daemon hears all of ours, on one shared radio channel)."""
+        mission = self.beliefs.mission
+        return wire.state_period_s(len(mission.vehicles) if mission is not None else 1, self.config.state_period_s)
+
     async def _state_loop(self) -> None:
         while True:
-            await asyncio.sleep(self.config.state_period_s)
+            await asyncio.sleep(self.state_period_s())
             b = self.beliefs
             if b.position is None:
                 continue
@@ -348,7 +354,7 @@ class Agent(Inbound, Catchup):
                                           lag=b.problem.epoch_steps, defer_plans=True)
         self.driver.negotiator = self.negotiator
         # identity on: presence needs verified word (a token is unsigned); a few epochs, and never fewer state periods
-        b.presence_s = (PRESENCE_EPOCHS * max(b.mission.epoch_s, self.config.state_period_s * self.clock.speedup)
+        b.presence_s = (PRESENCE_EPOCHS * max(b.mission.epoch_s, self.state_period_s() * self.clock.speedup)
                         if b.mission.vehicle_keys() else None)
         # DSA waits at most the mission's round timeout per round; the patrol exchange waits up to
         # PATROL_WAIT_SHARE of the Planning budget (the verified bound on how long a reaction may take), so a slow

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from agentd.model.mission import Mission
+from agentd.wire import STATE_PERIOD_S
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -40,7 +41,7 @@ class DaemonConfig:
     margin_s: float = 0.01  # head-room kept before an intention's deadline
     planner_slowdown_s: float = 0.0  # test hook: seconds slept per planner expansion
     seed: int = 0
-    state_period_s: float = 0.5
+    state_period_s: float = STATE_PERIOD_S  # a fleet of more than 8 stretches it (wire.state_period_s)
     # wall s a peer out of sight stays a member of the patrol plan: a lossy radio link drops the Zenoh lease (1 s)
     # for 0.3-2.4 s at a time (measured at 10% loss + 50 ms), and each drop re-planned the fleet (slots joined anew)
     member_grace_s: float = 3.0
