@@ -154,7 +154,9 @@ class Geometry:
 
     def is_free(self, p: Sequence[float]) -> bool:
         """Inside the ROI, not in a hole, outside every no-fly zone grown by the margin."""
-        return bool(self._tol.covers(ShapelyPoint(_pt(p))))
+        x, y = _pt(p)
+        # a point covered by a polygon is one that intersects it (its closure); the _xy form builds no Point
+        return bool(shapely.intersects_xy(self._tol, x, y))
 
     def segment_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
         """True when the straight segment from ``a`` to ``b`` lies in free space."""
