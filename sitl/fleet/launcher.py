@@ -81,10 +81,10 @@ def die_with_parent() -> Callable[[], None] | None:
     """
     if _LIBC is None:
         return None
-    parent = os.getpid()
+    parent, prctl, sigterm = os.getpid(), _LIBC.prctl, int(signal.SIGTERM)  # looked up here, not in the child
 
-    def arm() -> None:  # runs in the child between fork and exec: no logging, no locks
-        _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    def arm() -> None:  # runs in the child between fork and exec: no imports, logging or locks
+        prctl(PR_SET_PDEATHSIG, sigterm, 0, 0, 0)
         if os.getppid() != parent:  # the launcher died before the prctl took effect
             os._exit(1)
 
