@@ -62,9 +62,11 @@ def test_config_defaults_and_file():
     assert config_value(cfg, "scouting/multicast/enabled") is False
     assert config_value(cfg, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert config_value(cfg, "transport/link/tx/lease") == 1000
+    assert config_value(cfg, "transport/shared_memory/enabled") is False
     cfg = make_config(ROOT / "deploy/zenoh/peer.json5", connect=["tcp/127.0.0.1:7999"])
     assert config_value(cfg, "mode") == "peer"
     assert config_value(cfg, "scouting/multicast/enabled") is False
+    assert config_value(cfg, "transport/shared_memory/enabled") is False
     assert config_value(cfg, "connect/endpoints") == ["tcp/127.0.0.1:7999"]
     with pytest.raises(TransportError):
         make_config(ROOT / "does-not-exist.json5")

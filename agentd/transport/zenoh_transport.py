@@ -26,6 +26,15 @@ Configuration: peer mode, no router, multicast scouting and gossip off unless a
 config file turns them on, and endpoints from the file or from arguments (see
 :func:`make_config` and deploy/zenoh/).
 
+Why shared memory is off: Zenoh (1.x) sends a payload above 3 kB to a peer on
+the same host through a 16 MB shared-memory pool, created on first use, and the
+receiver maps the sender's pool. A vehicle's peers are on other computers, so
+in the field this never applies; on one machine (the demo, the tests, the
+benches) it cost each daemon its own 16 MB pool plus 16 MB per peer pool it
+received from (a status reply or a mission is enough), and three threads:
+measured, one session with 15 local peers sending 5 kB messages had 286 MB
+resident instead of 37.
+
 Why gossip is off and each pair of peers must be dialed from one side only:
 when both ends of a pair dial each other (two ``--connect``s, or gossip's
 autoconnect racing an explicit connect) Zenoh puts both TCP links into one
@@ -73,9 +82,11 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
 
     Defaults: ``mode: "peer"``, ``scouting/multicast/enabled: false``, ``scouting/gossip/enabled: false``
     (one link per pair of peers: see the module docstring), a connect retry of at most 250 ms and, without a
-    file, listening on ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS`. ``listen``/``connect`` replace the
-    file's endpoints when given. ``acl_file`` holds an ``access_control`` block (see
-    :mod:`agentd.transport.acl`) that replaces the file's.
+    file, listening on ``tcp/127.0.0.1:0`` with a lease of :data:`DEFAULT_LEASE_MS` and
+    ``transport/shared_memory/enabled: false`` (see the module docstring; Zenoh cannot tell a file's explicit
+    value of those two from its own default, so a file keeps what it says, deploy/zenoh/ sets both).
+    ``listen``/``connect`` replace the file's endpoints when given. ``acl_file`` holds an
+    ``access_control`` block (see :mod:`agentd.transport.acl`) that replaces the file's.
     """
     try:
         config = zenoh.Config.from_file(os.fspath(config_file)) if config_file is not None else zenoh.Config()
@@ -89,6 +100,7 @@ def make_config(config_file: str | os.PathLike[str] | None = None, *, listen: Se
             config.insert_json5("connect/retry", json.dumps(RETRY_MS))
         if config_file is None:
             config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+            config.insert_json5("transport/shared_memory/enabled", "false")
             lease_ms = DEFAULT_LEASE_MS if lease_ms is None else lease_ms
         if listen:
             config.insert_json5("listen/endpoints", json.dumps(list(listen)))
