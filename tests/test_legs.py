@@ -129,7 +129,7 @@ def test_a_point_outside_free_space_is_named_and_nothing_is_computed() -> None:
     inside_zone = (320.0, 300.0)
     with pytest.raises(UnreachableError, match=r"\(320\.0, 300\.0\) is not in free space"):
         g.legs([((30.0, 30.0), (500.0, 500.0)), ((30.0, 30.0), inside_zone)])
-    assert g._legs == {}
+    assert len(g._legs) == 0 and g._legs.items() == []
 
 
 def test_an_enclosed_point_is_unreachable_in_batch_as_one_at_a_time() -> None:

@@ -34,15 +34,22 @@ from shapely.geometry.polygon import orient
 from shapely.ops import nearest_points
 
 from agentd.errors import UnreachableError
-from agentd.model.legs import exposures as batch_exposures, legs as batch_legs
+from agentd.model.legs import LegMemo, exposures as batch_exposures, legs as batch_legs
 from agentd.model.mission import Mission, NoFlyZone, Point, Polygon, Threat
 
 EPSILON = 1e-6  # metres of tolerance around free space (float noise, not a safety margin)
 MITRE_LIMIT = 2.0  # grown squares keep square corners; sharp spikes are bevelled
-_CACHE_LIMIT = 50_000  # memoised legs before the cache is dropped (moving vehicles keep making new keys)
+_CACHE_LIMIT = 50_000  # memo entries (a leg and its reverse count two) before it is dropped (moving vehicles keep making new keys)
 
 
 def _pt(p: Sequence[float]) -> Point:
+    """``p`` as a pair of floats: ``p`` itself when it is one already.
+
+    Not a copy: the memo's keys and paths then share the mission's points
+    (a new pair for each of the 200-target mission's 23 000 legs was 2.5 MB).
+    """
+    if type(p) is tuple and len(p) == 2 and type(p[0]) is float and type(p[1]) is float:
+        return p  # type: ignore[return-value]
     return (float(p[0]), float(p[1]))
 
 
@@ -138,7 +145,7 @@ class Geometry:
         self._nfz_core = None if self._nfz is None else self._nfz.buffer(-EPSILON, join_style="mitre")
         self._prepare()
         self._graph: tuple[np.ndarray, list[list[tuple[int, float]]]] | None = None
-        self._legs: dict[tuple[Point, Point], tuple[tuple[Point, ...], float]] = {}
+        self._legs = LegMemo()
 
     def _prepare(self) -> None:
         """Index the shapes queried many times (preparation does not survive pickling)."""
@@ -224,14 +231,14 @@ class Geometry:
                     f"{p} is not in free space (outside the ROI, in a hole or within a no-fly zone's margin)",
                     source="geometry",
                 )
+        key = (a, b)
         if self.segment_free(a, b):
-            leg = ((a, b), math.hypot(b[0] - a[0], b[1] - a[1]))
+            leg = (key, math.hypot(b[0] - a[0], b[1] - a[1]))
         else:
             leg = self._dijkstra(a, b)
         if len(self._legs) >= _CACHE_LIMIT:
             self._legs.clear()
-        self._legs[(a, b)] = leg
-        self._legs[(b, a)] = (leg[0][::-1], leg[1])
+        self._legs.add(key, leg)
         return leg
 
     def _visible(self, p: Point, nodes: np.ndarray) -> np.ndarray:

@@ -16,7 +16,8 @@ Dijkstra with two visibility scans; that took tens of seconds. Here:
   source, and the same corner sequence;
 * the leg memo of the geometry is filled in the same order, with the same
   reversed entries and the same clearing at its limit, as the one-at-a-time
-  loop, so any later single query answers exactly as it did;
+  loop, so any later single query answers exactly as it did (the memo,
+  :class:`LegMemo`, stores each leg once and answers its reverse);
 * exposure intersects all the segments of all the paths with each threat in
   one vectorised call, only for segments whose bounding box meets the
   threat's and that touch it (otherwise the intersection is empty and adds
@@ -43,6 +44,61 @@ if TYPE_CHECKING:
 Leg = tuple[tuple[Point, ...], float]
 
 
+class LegMemo:
+    """The geometry's memo of legs: ``(a, b) -> (path, length)``, and ``(b, a)`` answered by the reverse.
+
+    It behaves as the dict it replaces, which held every leg under both orders
+    (``(b, a)`` mapped to the reversed path and the same length): the same hits,
+    the same answers, the same :meth:`items` in the same order, and a length
+    that counts each leg twice (once when ``a == b``), so the memo is cleared at
+    the same point. A leg is stored once: the dict's second entry (key, reversed
+    path, value) was half of its memory, about 4 MB of the 200-target mission's
+    46 000 entries.
+    """
+
+    __slots__ = ("_legs", "_size")
+
+    def __init__(self) -> None:
+        self._legs: dict[tuple[Point, Point], Leg] = {}  # one entry per leg, in the order they were added
+        self._size = 0  # entries of the two-way dict
+
+    def __len__(self) -> int:
+        return self._size
+
+    def __contains__(self, key: tuple[Point, Point]) -> bool:
+        return key in self._legs or (key[1], key[0]) in self._legs
+
+    def get(self, key: tuple[Point, Point]) -> Leg | None:
+        """The leg from ``key[0]`` to ``key[1]``, or ``None`` if neither order is held."""
+        hit = self._legs.get(key)
+        if hit is None:
+            hit = self._legs.get((key[1], key[0]))
+            if hit is not None:
+                return (hit[0][::-1], hit[1])
+        return hit
+
+    def add(self, key: tuple[Point, Point], leg: Leg) -> None:
+        """Remember ``leg`` from ``key[0]`` to ``key[1]`` (and so its reverse); neither order may be held.
+
+        A straight leg's path may be ``key`` itself: one tuple for both.
+        """
+        self._legs[key] = leg
+        self._size += 1 if key[0] == key[1] else 2
+
+    def clear(self) -> None:
+        self._legs.clear()
+        self._size = 0
+
+    def items(self) -> list[tuple[tuple[Point, Point], Leg]]:
+        """What the two-way dict held, in its order: each leg, then its reverse (unless ``a == b``)."""
+        out: list[tuple[tuple[Point, Point], Leg]] = []
+        for (a, b), leg in self._legs.items():
+            out.append(((a, b), leg))
+            if a != b:
+                out.append(((b, a), (leg[0][::-1], leg[1])))
+        return out
+
+
 def _not_free(p: Point) -> UnreachableError:
     return UnreachableError(
         f"{p} is not in free space (outside the ROI, in a hole or within a no-fly zone's margin)",
@@ -58,26 +114,25 @@ def legs(geo: Geometry, pairs: Sequence[tuple[Point, Point]], cache_limit: int) 
     added: set[tuple[Point, Point]] = set()
     cleared = False
     misses: dict[tuple[Point, Point], None] = {}
-    for a, b in pairs:
-        if (a, b) in added or (not cleared and (a, b) in memo):
+    for pair in pairs:
+        if pair in added or (not cleared and pair in memo):
             continue
         if len(added) + (0 if cleared else len(memo)) >= cache_limit:
             added.clear()
             cleared = True
-        added.add((a, b))
-        added.add((b, a))
-        misses[(a, b)] = None
+        added.add(pair)
+        added.add((pair[1], pair[0]))
+        misses[pair] = None
     computed = _compute(geo, list(misses))
     # pass 2: the same memo updates, in the same order, with the computed legs
     out: list[Leg] = []
-    for a, b in pairs:
-        hit = memo.get((a, b))
+    for pair in pairs:
+        hit = memo.get(pair)
         if hit is None:
-            hit = computed[(a, b)]
+            hit = computed[pair]
             if len(memo) >= cache_limit:
                 memo.clear()
-            memo[(a, b)] = hit
-            memo[(b, a)] = (hit[0][::-1], hit[1])
+            memo.add(pair, hit)
         out.append(hit)
     return out
 
@@ -100,17 +155,19 @@ def _compute(geo: Geometry, pairs: list[tuple[Point, Point]]) -> dict[tuple[Poin
         straight[moving] = np.asarray(shapely.covers(geo._tol, lines), dtype=bool)
     out: dict[tuple[Point, Point], Leg] = {}
     blocked: dict[Point, list[Point]] = {}
-    for (a, b), ok in zip(pairs, straight.tolist()):
+    for pair, ok in zip(pairs, straight.tolist()):
+        a, b = pair
         if ok:
-            out[(a, b)] = ((a, b), math.hypot(b[0] - a[0], b[1] - a[1]))
+            out[pair] = (pair, math.hypot(b[0] - a[0], b[1] - a[1]))  # the pair is the path: one tuple for both
         else:
             blocked.setdefault(a, []).append(b)
     if blocked:
         nodes, adj = geo._visibility_graph()
         ends = list(dict.fromkeys([*blocked, *(b for bs in blocked.values() for b in bs)]))
         seen = _visibility(geo, ends, nodes)
+        corners = [(float(x), float(y)) for x, y in nodes.tolist()]  # one tuple per corner, shared by the paths
         for a, dests in blocked.items():
-            for b, leg in zip(dests, _dijkstra_many(a, dests, nodes, adj, seen)):
+            for b, leg in zip(dests, _dijkstra_many(a, dests, nodes, adj, seen, corners)):
                 out[(a, b)] = leg
     return out
 
@@ -128,8 +185,8 @@ def _visibility(geo: Geometry, points: list[Point], nodes: np.ndarray) -> dict[P
 
 
 def _dijkstra_many(a: Point, dests: list[Point], nodes: np.ndarray, adj: list[list[tuple[int, float]]],
-                   seen: dict[Point, list[int]]) -> list[Leg]:
-    """``Geometry._dijkstra(a, b)`` for every ``b`` in ``dests``, from one search."""
+                   seen: dict[Point, list[int]], corners: list[Point]) -> list[Leg]:
+    """``Geometry._dijkstra(a, b)`` for every ``b`` in ``dests``, from one search (``corners[k]``: node ``k``)."""
     n = len(nodes)
     src = n
     dst0 = n + 1  # destination i is virtual node n + 1 + i
@@ -164,8 +221,7 @@ def _dijkstra_many(a: Point, dests: list[Point], nodes: np.ndarray, adj: list[li
         chain = [dst]
         while chain[-1] != src:
             chain.append(prev[chain[-1]])
-        inner = tuple((float(node_xy[k][0]), float(node_xy[k][1])) for k in reversed(chain[1:-1]))
-        out.append(((a, *inner, b), dist[dst]))
+        out.append(((a, *(corners[k] for k in reversed(chain[1:-1])), b), dist[dst]))
     return out
 
 
