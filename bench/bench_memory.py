@@ -20,9 +20,17 @@ daemon holds beyond their total is its run time (the mission's Problem, its
 threads, its heaps). Each process row also shows the file-backed and anonymous
 parts of its RSS and its thread count.
 
+``--fleet N`` adds a row for a whole fleet on this machine: N sitl vehicles
+and N daemons (every pair linked, vehicle keys on, :class:`sitl.fleet.Fleet`)
+flying the last mission given; once every daemon sees the other N - 1 and
+:data:`FLEET_SETTLE_S` more have passed (the patrol plan of N members built,
+a status query answered), each daemon is sampled as above and the row holds
+the means over the daemons (``rss_max_mb``: the largest). A Zenoh link, its
+threads and the plan's members are what a single daemon does not have.
+
 Target (issue 11): <= 60 MB with the example mission. Writes bench/results/memory.json.
 
-    .venv/bin/python bench/bench_memory.py [--seconds 8] [--missions example,fleet16-200]
+    .venv/bin/python bench/bench_memory.py [--seconds 8] [--missions example,fleet16-200] [--fleet 16]
 """
 
 from __future__ import annotations
@@ -40,6 +48,8 @@ import time
 from pathlib import Path
 
 from sitl.testing import SitlProcess
+
+FLEET_SETTLE_S = 10.0  # after the fleet meshed, before its daemons are sampled
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -65,7 +75,7 @@ STEPS = (
     ("numpy", "import numpy"),
     ("shapely", "import shapely"),
     ("zenoh", "import zenoh"),
-    ("pymavlink's common dialect", "import pymavlink.dialects.v20.common"),
+    ("pymavlink's dialect, hashlib's libcrypto", "import pymavlink.dialects.v20.common"),
     ("pyvrp (the patrol planner's tour solver)", "import pyvrp"),
     ("the daemon's modules", "import agentd.daemon.agent, agentd.daemon.cli"),
     ("a Zenoh session (peer, listening)",
@@ -173,16 +183,61 @@ def daemon(mission: Path, seconds: float, workdir: Path) -> dict[str, float]:
                 proc.wait()
 
 
+def fleet(mission: Path, n: int, seconds: float, workdir: Path) -> dict[str, float]:
+    """Each daemon's memory in an ``n``-vehicle fleet flying ``mission`` on this machine: means over the daemons."""
+    import asyncio
+    import statistics
+
+    from sitl.fleet.launcher import Fleet, query_status
+
+    with Fleet(mission=mission, workdir=workdir / f"fleet-{n}", vehicles=list(range(1, n + 1)), speedup=2.0) as f:
+        t0 = time.monotonic()
+        while True:
+            status = asyncio.run(query_status(f, timeout=2.0))
+            if len(status) == n and all(len(s.get("peers_alive", ())) >= n - 1 for s in status.values()):
+                break
+            exited = [v for v, proc in f.agents.items() if proc.poll() is not None]
+            if exited or time.monotonic() - t0 > 300:
+                raise RuntimeError(f"the {n}-vehicle fleet did not mesh (exited: {exited}); agentd-1's log:\n"
+                                   f"{f.log('agentd-1')[-2000:]}")
+            time.sleep(2.0)
+        meshed = time.monotonic() - t0
+        time.sleep(FLEET_SETTLE_S)
+        asyncio.run(query_status(f, timeout=2.0))  # what an operator's status costs: the replies are the largest messages
+        last: dict[int, dict[str, int]] = {}
+        peak = 0
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            exited = [v for v, proc in f.agents.items() if proc.poll() is not None]
+            if exited:
+                raise RuntimeError(f"agentd {exited} exited while being measured")
+            last = {v: memory_kb(proc.pid) for v, proc in f.agents.items()}
+            peak = max(peak, *(m["hwm"] for m in last.values()))
+            time.sleep(0.5)
+    rows = list(last.values())
+
+    def mean(field: str) -> float:
+        return statistics.mean(r[field] for r in rows) / 1024
+
+    return {"rss_mb": mean("rss"), "peak_mb": peak / 1024, "pss_mb": mean("pss"), "uss_mb": mean("uss"),
+            "anon_mb": mean("anon"), "file_mb": mean("file"), "threads": max(r["threads"] for r in rows),
+            "rss_max_mb": max(r["rss"] for r in rows) / 1024, "daemons": len(rows), "meshed_s": meshed}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=8.0, help="sampling time per process")
     p.add_argument("--missions", default="example,fleet16-200", help="deploy/missions/<name>.yaml, comma-separated")
+    p.add_argument("--fleet", type=int, default=0, metavar="N",
+                   help="also measure the daemons of an N-vehicle fleet flying the last mission (0: not)")
     p.add_argument("--out", default=str(RESULTS / "memory.json"))
     args = p.parse_args(argv)
     missions = [ROOT / "deploy" / "missions" / f"{m}.yaml" for m in args.missions.split(",") if m]
     missing = [str(m) for m in missions if not m.is_file()]
     if missing or not 1 <= args.seconds <= 600:
         p.error(f"no mission file {', '.join(missing)}" if missing else "--seconds must be in 1..600")
+    if args.fleet and not (missions and 2 <= args.fleet <= 64):
+        p.error("--fleet needs a mission and 2..64 vehicles")
     rows: dict[str, dict[str, float]] = {}
     for name, code in BASELINES.items():
         rows[name] = baseline(code, args.seconds)
@@ -191,6 +246,11 @@ def main(argv: list[str] | None = None) -> int:
         for m in missions:
             rows[f"agentd, {m.stem}"] = daemon(m, args.seconds, Path(tmp))
             print(f"  agentd, {m.stem}: {rows[f'agentd, {m.stem}']['rss_mb']:.1f} MB", flush=True)
+        if args.fleet:
+            name = f"agentd x{args.fleet} fleet, {missions[-1].stem}"
+            rows[name] = fleet(missions[-1], args.fleet, args.seconds, Path(tmp))
+            print(f"  {name}: {rows[name]['rss_mb']:.1f} MB per daemon (largest {rows[name]['rss_max_mb']:.1f}; "
+                  f"meshed after {rows[name]['meshed_s']:.0f} s)", flush=True)
     steps = breakdown()
     base = rows["import zenoh, numpy, shapely"]["rss_mb"]
     base_uss = rows["import zenoh, numpy, shapely"]["uss_mb"]
@@ -205,6 +265,10 @@ def main(argv: list[str] | None = None) -> int:
     print("RSS counts every shared-library page the process touched (zenoh's own library is about 12 MB of it);\n"
           "USS counts only the pages no other process shares: the daemon's own cost. file = RSS of mapped files\n"
           "(the libraries' code), anon = the heaps, Python's objects and the thread stacks.")
+    for name, r in rows.items():
+        if "daemons" in r:
+            print(f"{name}: means over its {r['daemons']:.0f} daemons (peak, threads: the largest; "
+                  f"the largest RSS {r['rss_max_mb']:.1f} MB)")
     print(f"\nwhere the daemon's RSS goes (its imports in its order in one interpreter, each step's VmRSS):\n"
           f"{'step':44s} {'+MB':>7s} {'total MB':>9s}")
     for st in steps:
