@@ -60,7 +60,8 @@ BASELINES = {
     "python -c pass": "pass",
     "import zenoh, numpy, shapely": "import zenoh, numpy, shapely",
     "import the daemon's libraries": NO_SSL + "import zenoh, numpy, shapely, asyncio, yaml, msgpack, "
-                                     "pymavlink.dialects.v20.common, cryptography.hazmat.primitives.asymmetric.ed25519, pyvrp",
+                                     "pymavlink.dialects.v20.common, "
+                                     "cryptography.hazmat.primitives.asymmetric.ed25519, pyvrp",
     "import the daemon's modules": NO_SSL + "import agentd.daemon.agent, agentd.daemon.cli",
 }
 
@@ -203,7 +204,7 @@ def fleet(mission: Path, n: int, seconds: float, workdir: Path) -> dict[str, flo
             time.sleep(2.0)
         meshed = time.monotonic() - t0
         time.sleep(FLEET_SETTLE_S)
-        asyncio.run(query_status(f, timeout=2.0))  # what an operator's status costs: the replies are the largest messages
+        asyncio.run(query_status(f, timeout=2.0))  # an operator's status query: the replies are the largest messages
         last: dict[int, dict[str, int]] = {}
         peak = 0
         end = time.monotonic() + seconds

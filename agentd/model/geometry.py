@@ -39,14 +39,16 @@ from agentd.model.mission import Mission, NoFlyZone, Point, Polygon, Threat
 
 EPSILON = 1e-6  # metres of tolerance around free space (float noise, not a safety margin)
 MITRE_LIMIT = 2.0  # grown squares keep square corners; sharp spikes are bevelled
-_CACHE_LIMIT = 50_000  # memo entries (a leg and its reverse count two) before it is dropped (moving vehicles keep making new keys)
+# memo entries (a leg and its reverse count two) before the memo is dropped (moving vehicles keep making new keys)
+_CACHE_LIMIT = 50_000
 
 
 def _pt(p: Sequence[float]) -> Point:
     """``p`` as a pair of floats: ``p`` itself when it is one already.
 
     Not a copy: the memo's keys and paths then share the mission's points
-    (a new pair for each of the 200-target mission's 23 000 legs was 2.5 MB).
+    (a new pair for both ends of each of the 200-target mission's 23 000 legs
+    was 2.5 MB).
     """
     if type(p) is tuple and len(p) == 2 and type(p[0]) is float and type(p[1]) is float:
         return p  # type: ignore[return-value]

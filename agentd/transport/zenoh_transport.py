@@ -31,9 +31,10 @@ the same host through a 16 MB shared-memory pool, created on first use, and the
 receiver maps the sender's pool. A vehicle's peers are on other computers, so
 in the field this never applies; on one machine (the demo, the tests, the
 benches) it cost each daemon its own 16 MB pool plus 16 MB per peer pool it
-received from (a status reply or a mission is enough), and three threads:
-measured, one session with 15 local peers sending 5 kB messages had 286 MB
-resident instead of 37.
+received from (a status reply or a mission is enough), and three threads.
+Measured: a session sending 5 kB messages to 15 local peers had 65 MB of RSS
+instead of 37; one receiving them from 15 peers 286 MB (their pools) instead
+of 37.
 
 Why gossip is off and each pair of peers must be dialed from one side only:
 when both ends of a pair dial each other (two ``--connect``s, or gossip's
