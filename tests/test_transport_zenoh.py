@@ -72,6 +72,12 @@ def test_config_defaults_and_file():
         make_config(ROOT / "does-not-exist.json5")
 
 
+def test_a_config_file_keeps_its_shared_memory_setting(tmp_path):
+    own = tmp_path / "own.json5"
+    own.write_text('{mode: "peer", transport: {shared_memory: {enabled: true}}}')
+    assert config_value(make_config(own), "transport/shared_memory/enabled") is True
+
+
 def test_pubsub_handlers_run_on_the_loop():
     async def main():
         a, b = await mesh(2)
