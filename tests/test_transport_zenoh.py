@@ -62,12 +62,20 @@ def test_config_defaults_and_file():
     assert config_value(cfg, "scouting/multicast/enabled") is False
     assert config_value(cfg, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert config_value(cfg, "transport/link/tx/lease") == 1000
+    assert config_value(cfg, "transport/shared_memory/enabled") is False
     cfg = make_config(ROOT / "deploy/zenoh/peer.json5", connect=["tcp/127.0.0.1:7999"])
     assert config_value(cfg, "mode") == "peer"
     assert config_value(cfg, "scouting/multicast/enabled") is False
+    assert config_value(cfg, "transport/shared_memory/enabled") is False
     assert config_value(cfg, "connect/endpoints") == ["tcp/127.0.0.1:7999"]
     with pytest.raises(TransportError):
         make_config(ROOT / "does-not-exist.json5")
+
+
+def test_a_config_file_keeps_its_shared_memory_setting(tmp_path):
+    own = tmp_path / "own.json5"
+    own.write_text('{mode: "peer", transport: {shared_memory: {enabled: true}}}')
+    assert config_value(make_config(own), "transport/shared_memory/enabled") is True
 
 
 def test_pubsub_handlers_run_on_the_loop():
