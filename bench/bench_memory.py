@@ -11,8 +11,7 @@ daemon cannot do without), every third-party library the daemon flies with
 (those three, plus asyncio, the MAVLink dialect, Ed25519 signatures, YAML,
 msgpack and PyVRP, which the patrol planner loads when it first plans: the
 floor before any of the daemon's own code runs), plus the import of the
-daemon's modules alone. Where asyncio is imported it is without ssl, as
-``agentd.cli`` does (:data:`NO_SSL`).
+daemon's modules alone.
 
 The breakdown: the daemon's imports one after another in one interpreter, then a
 Zenoh session like the daemon's, VmRSS after each step (:data:`STEPS`); what a
@@ -54,15 +53,13 @@ FLEET_SETTLE_S = 10.0  # after the fleet meshed, before its daemons are sampled
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 TARGET_MB = 60.0
-# agentd.cli keeps asyncio from importing ssl (the daemon makes no TLS connection through it); so do the rows below
-NO_SSL = "import sys\nsys.modules.setdefault('ssl', None)\n"
 BASELINES = {
     "python -c pass": "pass",
     "import zenoh, numpy, shapely": "import zenoh, numpy, shapely",
-    "import the daemon's libraries": NO_SSL + "import zenoh, numpy, shapely, asyncio, yaml, msgpack, "
+    "import the daemon's libraries": "import zenoh, numpy, shapely, asyncio, yaml, msgpack, "
                                      "pymavlink.dialects.v20.common, "
                                      "cryptography.hazmat.primitives.asymmetric.ed25519, pyvrp",
-    "import the daemon's modules": NO_SSL + "import agentd.daemon.agent, agentd.daemon.cli",
+    "import the daemon's modules": "import agentd.daemon.agent, agentd.daemon.cli",
 }
 
 
@@ -70,13 +67,13 @@ BASELINES = {
 # libraries counts for the first), then a Zenoh session like the daemon's; VmRSS after each step.
 STEPS = (
     ("python", ""),
-    ("asyncio (without ssl, as agentd.cli has it)", NO_SSL + "import asyncio"),
+    ("asyncio (it imports ssl: OpenSSL)", "import asyncio"),
     ("yaml, msgpack", "import yaml, msgpack"),
     ("cryptography (Ed25519)", "import cryptography.hazmat.primitives.asymmetric.ed25519"),
     ("numpy", "import numpy"),
     ("shapely", "import shapely"),
     ("zenoh", "import zenoh"),
-    ("pymavlink's dialect, hashlib's libcrypto", "import pymavlink.dialects.v20.common"),
+    ("pymavlink's common dialect", "import pymavlink.dialects.v20.common"),
     ("pyvrp (the patrol planner's tour solver)", "import pyvrp"),
     ("the daemon's modules", "import agentd.daemon.agent, agentd.daemon.cli"),
     ("a Zenoh session (peer, listening)",
