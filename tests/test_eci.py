@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from agentd.model.eci import EventModel, UtilityModel
+from agentd.model.eci import EventModel, GapTable, UtilityModel, shared_table
 from agentd.model.metrics import efficiency, instantaneous_eci, run_metrics
 
 import numpy as np
@@ -54,8 +54,42 @@ def test_window_sums_give_gain_exactly_where_they_are_offered() -> None:
             pre, pre_b = sums
             for obs in range(last + 1, end + 1):
                 assert pre[end - obs] - (pre_b - pre[obs - last - 1]) == um.gain(k, last, obs, end)
-    fresh = UtilityModel((CONST,), beta=0.8)
-    assert fresh.window_sums(0, 0, 60) is None  # nothing cached yet: gain must be asked
+    fresh = UtilityModel((EventModel(starts=(0,), p=(3.25e-4,), linear=False, c=1.0),), beta=0.8)
+    assert fresh.window_sums(0, 0, 60) is None  # nothing cached yet (a model no other test uses): gain must be asked
+
+
+def test_gain_rows_give_gain_exactly_for_every_observation_time() -> None:
+    # the micro planner reads a child's gain as row[end - done]: the float must be the very same
+    lin_pieces = EventModel(starts=(0, 40), p=(1e-4, 1e-3), linear=True, c=2.0)
+    um = UtilityModel((CONST, LINEAR, PIECES, lin_pieces), beta=0.8)
+    for k in range(4):
+        for last, end, length in [(0, 20, 21), (3, 30, 28), (0, 39, 40), (41, 100, 61), (10, 60, 61), (55, 60, 61),
+                                  (70, 60, 61), (0, 1500, 61)]:
+            um.gain(k, max(last, 0), max(last, 0) + 1, end)  # grow the tables as far as gain itself would
+            row = um.gain_row(k, last, end, length)
+            if k == 2 or (k == 3 and (last < 40 <= end - 1 or end - last < length)):
+                assert row is None  # no table, a rate change inside the gap, or observations before the last one
+                continue
+            if k == 3 and row is None:  # a piece's table is used only once something grew it that far
+                continue
+            assert row is not None and len(row) == length, (k, last, end)
+            assert row == [um.gain(k, last, end - j, end) for j in range(length)], (k, last, end)
+            assert um.gain_row(k, last, end, length) is row  # remembered
+
+
+def test_utility_models_of_one_process_share_a_models_table() -> None:
+    # a batch worker's runs (one Problem each) grow one table; its floats are those of a table of its own
+    model = EventModel(starts=(0,), p=(2.5e-4,), linear=False, c=1.0)
+    first, second = UtilityModel((model,), beta=0.8), UtilityModel((model, CONST), beta=0.8)
+    assert first._tables[0] is second._tables[0] is shared_table(model, 0.8)
+    assert UtilityModel((model,), beta=0.7)._tables[0] is not first._tables[0]
+    private = GapTable(model=model, beta=0.8)
+    for n in (5, 900, 60, 2000):  # grown in another order, to other lengths
+        second.gain(0, 0, n // 2, n)
+        private.prefix(n // 3)
+    n = min(len(private._prefix), len(first._tables[0]._prefix))
+    assert n > 600 and private._prefix[:n] == first._tables[0]._prefix[:n]
+    assert first.gain_row(0, 10, 500, 61) == private.gain_row(490, 61)
 
 
 def test_targets_with_one_model_share_its_tables_and_get_the_same_gains() -> None:

@@ -25,6 +25,8 @@ from functools import cached_property
 from agentd.model.mission import Mission, Target
 from agentd.model.rates import LinearRows, RateProfile, constant_cost_gain
 
+_ROWS_LIMIT = 4096  # gain rows a GapTable remembers before its memo is dropped (GapTable.gain_row)
+
 
 @dataclass(frozen=True, kw_only=True)
 class EventModel:
@@ -79,6 +81,7 @@ class GapTable:
     model: EventModel
     beta: float
     _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} beta ** ECI(j)
+    _rows: dict[tuple[int, int], list[float]] = field(default_factory=dict, repr=False, compare=False)  # gain_row
 
     def _grow(self, n: int) -> None:
         """Extend the sums to ``n`` on a copy, then publish it: the daemon's planner thread and its
@@ -100,6 +103,50 @@ class GapTable:
             self._grow(max(n, 2 * len(self._prefix)))
         return self._prefix[n]
 
+    def gain_row(self, b: int, length: int) -> list[float]:
+        """``row[j]``: ``UtilityModel.gain`` for an observation ``j`` steps before the window's end, ``b``
+        steps after the last one, for ``j = 0..length-1``: the float ``gain`` returns, by the same
+        arithmetic (``prefix(j) - (prefix(b) - prefix(b - j - 1))``).
+
+        Remembered per ``(b, length)``: the gaps of a planning call's candidates recur call after
+        call (every vehicle, every round, every epoch until a target is seen again), and the micro
+        planner then reads a child's gain as one list item. The memo is dropped when it holds
+        ``_ROWS_LIMIT`` rows (a daemon's unobserved target moves ``b`` on every epoch).
+        """
+        key = (b, length)
+        row = self._rows.get(key)
+        if row is None:
+            self.prefix(max(b, length - 1))  # grown once to the largest index read below
+            pre = self._prefix
+            pb = pre[b] if b >= 0 else 0.0  # prefix() of a negative index (a last observation after the window)
+            # b - j - 1 < 0 (an observation at or before the last one): prefix() is 0.0 there
+            row = [pre[j] - (pb - (pre[b - j - 1] if j < b else 0.0)) for j in range(length)]
+            if len(self._rows) >= _ROWS_LIMIT:
+                self._rows.clear()
+            self._rows[key] = row
+        return row
+
+
+_SHARED_TABLES: dict[tuple[EventModel, float], GapTable] = {}
+_SHARED_LIMIT = 64  # distinct (model, beta) tables kept before the memo is dropped
+
+
+def shared_table(model: EventModel, beta: float) -> GapTable:
+    """The process's one ``GapTable`` for a stationary ``model`` and ``beta``.
+
+    Its contents are a function of the two alone (``_grow`` continues the same running
+    sum, so every entry is the same float whenever and by whom it is grown): sharing it
+    changes no number, and saves growing the sums and building the gain rows again for
+    every ``Problem`` (each run of a batch experiment builds one).
+    """
+    key = (model, beta)
+    table = _SHARED_TABLES.get(key)
+    if table is None:
+        if len(_SHARED_TABLES) >= _SHARED_LIMIT:
+            _SHARED_TABLES.clear()
+        table = _SHARED_TABLES.setdefault(key, GapTable(model=model, beta=beta))
+    return table
+
 
 class UtilityModel:
     """Marginal window utility of observing a target (eq. 9, 11, 12) for every target."""
@@ -112,9 +159,11 @@ class UtilityModel:
         # Targets with equal event models share one table (its sums depend on the model alone,
         # whoever grows it and in whatever order): a mission has a handful of distinct models (the
         # paper's 20 targets one, the 16 x 200 mission eight), so the planner's lookups stay in a
-        # few small tables instead of one per target, and each is grown once.
+        # few small tables instead of one per target, and each is grown once. For the same reason
+        # every UtilityModel of one process shares them (shared_table): a batch worker's runs of one
+        # scenario, or a daemon's mission revisions, grow the sums and gain rows once.
         distinct = dict.fromkeys(models)  # each model once, in order
-        tables = {m: GapTable(model=m, beta=beta) for m in distinct if m.stationary}
+        tables = {m: shared_table(m, beta) for m in distinct if m.stationary}
         pieces = {m: _LinearPieces(m, beta) for m in distinct if not m.stationary and m.linear}
         self._tables = tuple(tables.get(m) for m in models)
         self._ln_beta = math.log(beta)
@@ -185,6 +234,29 @@ class UtilityModel:
             table = pieces.tables[j]
         pre, b = table._prefix, window_end - last
         return (pre, pre[b]) if 0 <= b < len(pre) else None
+
+    def gain_row(self, k: int, last: int, window_end: int, length: int) -> list[float] | None:
+        """``row[j] == gain(k, last, window_end - j, window_end)`` for ``j = 0..length-1``, the same float.
+
+        For a caller that asks about many observation times in one window (the micro
+        planner reads a child's gain as ``row[window_end - done]``). A stationary
+        target's row comes from its ``GapTable`` (``GapTable.gain_row``, remembered);
+        a piecewise linear-cost one's only while ``last .. window_end`` lies in one
+        piece whose table already reaches ``window_end - last`` and every ``j`` of the
+        row is an observation after ``last`` (``gain``'s fast path for it); None
+        otherwise: call ``gain``.
+        """
+        table = self._tables[k]
+        if table is not None:
+            return table.gain_row(window_end - last, length)
+        pieces = self._pieces[k]
+        j = None if pieces is None else pieces.profile.same_piece(last, window_end)
+        if j is None:
+            return None
+        table, b = pieces.tables[j], window_end - last
+        if not length <= b < len(table._prefix):
+            return None
+        return table.gain_row(b, length)
 
     def direct_gain(self, k: int, last: int, obs: int, window_end: int) -> float:
         """``gain`` by its definition, one utility per step (the reference the fast forms are tested against)."""
