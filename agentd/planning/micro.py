@@ -20,10 +20,12 @@ a prefix of its row ordered by leg time (``Problem.reach_order``) found by
 bisection and held as one bit set (``Problem.reach_masks``), so its children
 are the bits left after two ``&`` with the candidates and its visits (on the
 paper's mission a node has about one and a half children among some fifteen
-candidates); a node is a plain tuple, built when it is queued; its gain is
-``UtilityModel.gain``'s cached sums evaluated inline
-(``UtilityModel.window_sums``); ``best_plan`` builds only the last
-``Itinerary``. The children, their numbering and every float
+candidates); a node is a plain tuple, built when it is queued, and is its own queue
+entry; its gain is one item of the target's gain row for the window
+(``UtilityModel.gain_row``: ``gain``'s floats, remembered per gap in the
+process's shared ``GapTable``); the metres and arrivals are added up only for
+the ``Itinerary`` that is returned, and ``best_plan`` builds only the last
+one. The children, their numbering and every float
 are those of the plain search (tests/test_planner.py keeps one to compare).
 """
 
@@ -54,22 +56,34 @@ class PlanRequest:
             raise PlanningError(f"max_expansions must be >= 1, got {self.max_expansions}")
 
 
-# A search node is a plain tuple, the cheapest thing Python builds: on the paper's mission most
-# queued children are expanded, and a slotted class's __init__ per node was ~9% of a batch run:
-# (utility, exposure, metres, time, at, fuel, mask, arrive, parent), where ``time`` is when the
-# last visit's observation completes (or the start), ``at`` the last visit's target (or where
-# the search starts, -1 for a free position), ``mask`` has bit k set for each target among the
-# visits, and ``parent`` is the node it extends (None for the root, whose fields are no visit).
+# A search node is a plain tuple, the cheapest thing Python builds, and it is its own queue
+# entry: (-rate, counter, utility, exposure, time, at, fuel, mask, parent). The queue orders by
+# the first two (``counter`` numbers the children in the order they are made, so it breaks ties
+# and the comparison never reaches the rest). ``time`` is when the last visit's observation
+# completes (or the start), ``at`` the last visit's target (or where the search starts, -1 for a
+# free position, whose row is then ``rows[-1]``), ``mask`` has bit k set for each target among
+# the visits, and ``parent`` is the node it extends (None for the root, whose fields are no
+# visit). A visit's arrival (``time - t_obs``) and the metres flown are not carried:
+# ``_Search.itinerary`` adds the legs up along the chain in flight order, the float a running
+# sum gives.
 _Node = tuple
 
 
-def _visits(node: _Node) -> tuple[Visit, ...]:
-    """The visits from the root to ``node``, in order (its parent chain)."""
-    chain: list[Visit] = []
-    while node[8] is not None:
-        chain.append(Visit(target=node[4], arrive=node[7], done=node[3]))
-        node = node[8]
-    return tuple(reversed(chain))
+class _Gains(dict):
+    """A target's gains in one window by ``window_end - done``, each asked of ``gain`` once.
+
+    For a target with no gain row (``UtilityModel.gain_row`` is None: a piecewise rate), so
+    the search reads every target's gain as ``gains[k][window_end - done]``.
+    """
+
+    def __init__(self, gain: Callable[[int, int, int, int], float], k: int, last: int, window_end: int) -> None:
+        super().__init__()
+        self.args = (gain, k, last, window_end)
+
+    def __missing__(self, j: int) -> float:
+        gain, k, last, window_end = self.args
+        g = self[j] = gain(k, last, window_end - j, window_end)
+        return g
 
 
 class _Search:
@@ -88,17 +102,17 @@ class _Search:
             c = sit.committed
             self.prefix = (c,)
             self.start_time, self.at = c.done, c.target
-            if sit.at_target != c.target:
+            if sit.at_target != c.target and burn:
                 self.fuel -= burn * problem.geometry.distance(sit.position, problem.positions[c.target])
         else:
             self.start_time, self.at = request.now, (sit.at_target if sit.at_target is not None else -1)
         at = self.at
-        if at >= 0:  # the row the root is expanded from: Problem.rows' layout
-            self.first = problem.rows[at]
-        else:
+        if at >= 0:  # the rows the search reads: Problem.rows' layout
+            self.rows = problem.rows
+        else:  # from a free position: its row is read as rows[-1] (the root's ``at``)
             metres, steps, exposure = problem.legs_from(sit.position)
             order, order_steps = reach_order(steps)
-            self.first = (metres, steps, exposure, order_steps, prefix_masks(order))
+            self.rows = problem.rows + [(metres, steps, exposure, order_steps, prefix_masks(order))]
         # the committed visit's target is ``at`` itself, so that is the only one to leave out
         candidates = sorted(frozenset(request.candidates).difference((at,) if at >= 0 else ()))
         if candidates and not 0 <= candidates[0] <= candidates[-1] < problem.n:
@@ -107,83 +121,89 @@ class _Search:
         self.candidates = candidates
 
     def itinerary(self, node: _Node) -> Itinerary:
-        utility, exposure, metres, time = node[:4]
-        return Itinerary(vehicle=self.vid, visits=self.prefix + _visits(node), committed=bool(self.prefix),
+        utility, exposure, time = node[2:5]
+        chain: list[tuple[int, int]] = []  # (target, done) from the last visit back to the first
+        while node[8] is not None:
+            chain.append((node[5], node[4]))
+            node = node[8]
+        chain.reverse()
+        rows, t_obs, at = self.rows, self.problem.t_obs, self.at
+        visits = list(self.prefix)
+        metres = 0.0
+        for k, done in chain:  # the legs' metres in flight order, as the search's running sum would add them
+            metres += rows[at][0][k]
+            visits.append(Visit(target=k, arrive=done - t_obs, done=done))
+            at = k
+        return Itinerary(vehicle=self.vid, visits=tuple(visits), committed=bool(self.prefix),
                          utility=utility, exposure=exposure, flight_m=metres, span=time - self.start_time)
 
     def improving(self, stop: Callable[[], bool] | None) -> Iterator[_Node]:
         """The root, then every node whose merit beats the best so far, in the order they are found.
 
-        The queue holds ``(-rate, counter, child)``.
+        The queue holds the nodes themselves (``_Node``: ``-rate`` and ``counter`` first).
         """
         problem, request = self.problem, self.request
         window_end = request.now + problem.t_w
         burn, f_min, fuel_on = problem.fuel.burn_per_m, problem.fuel.f_min, problem.fuel.enabled
         home_m, start_time = self.home_m, self.start_time
-        rows, first = problem.rows, self.first
+        rows = self.rows
         max_expansions = request.max_expansions
         last_obs = request.last_obs
         t_obs = problem.t_obs
         latest = window_end - t_obs  # the latest a visit's observation may start
-        gain, window_sums = problem.utility.gain, problem.utility.window_sums
-        sums: list[tuple[list[float], float] | None] = [None] * problem.n
+        before = start_time - 1  # a child's rate divides by done - before: the steps it spans
+        gain, gain_row = problem.utility.gain, problem.utility.gain_row
+        # window_end - done for any child: 0 .. t_w, or more when a late committed visit starts the search before now
+        length = problem.t_w + 1 + max(0, request.now - start_time)
+        # gains[k][window_end - done]: target k's gain when observed at ``done``, the float gain returns
+        # (UtilityModel.gain_row; without a row, _Gains asks gain once per observation time)
+        gains: list[list[float] | _Gains | None] = [None] * problem.n
         allowed = 0  # bit k: target k may be taken
         for k in self.candidates:
-            sums[k] = window_sums(k, last_obs[k], window_end)
+            row = gain_row(k, last_obs[k], window_end, length)
+            gains[k] = row if row is not None else _Gains(gain, k, last_obs[k], window_end)
             allowed |= 1 << k
         push, pop = heapq.heappush, heapq.heappop
         by_rate = problem.rank is Rank.RATE
 
-        node: _Node = (0.0, 0.0, 0.0, start_time, self.at, self.fuel, 0, start_time, None)
+        node: _Node = (0.0, 0, 0.0, 0.0, start_time, self.at, self.fuel, 0, None)
         best_merit = 0.0
         yield node
         counter = 0
-        heap: list[tuple[float, int, _Node]] = []
+        heap: list[_Node] = []
         expansions = 0
         while True:  # node: the root first, then the best of the queue
             if stop is not None and stop():
                 return
             expansions += 1
-            utility0, exposure0, metres0, time, at, fuel, mask, _, _ = node
-            row_m, row_steps, row_x, order_steps, order_masks = rows[at] if at >= 0 else first
-            # A child must complete inside the window: steps <= latest - time (time + steps +
-            # t_obs <= window_end). The targets within reach are a prefix of the row ordered by leg time,
-            # found by bisection and named by one bit set; less the visited ones and those not
-            # allowed, its bits are the children, taken lowest first: in index order, the order
-            # the children are numbered in.
+            _, _, utility0, exposure0, time, at, fuel, mask, _ = node
+            row_m, row_steps, row_x, order_steps, order_masks = rows[at]
             bits = order_masks[bisect_right(order_steps, latest - time)] & allowed & ~mask
+            time += t_obs
             while bits:
                 low = bits & -bits
                 bits ^= low
                 k = low.bit_length() - 1
-                steps = row_steps[k]
-                done = time + steps + t_obs
+                done = time + row_steps[k]
                 if fuel_on:
                     fuel_left = fuel - burn * row_m[k]
                     if fuel_left - burn * home_m[k] < f_min:
                         continue
                 else:  # no fuel model: the fuel is never read, carry it as it is
                     fuel_left = fuel
-                lk = last_obs[k]
-                ws = sums[k]
-                if ws is not None and done > lk:  # gain's cached sums, inline (UtilityModel.window_sums)
-                    pre, pre_b = ws
-                    g = pre[window_end - done] - (pre_b - pre[done - lk - 1])
-                else:
-                    g = gain(k, lk, done, window_end)
-                utility = utility0 + g
+                utility = utility0 + gains[k][window_end - done]
                 exposure = exposure0 + row_x[k]
                 score = utility - exposure
-                rate = score / (done - start_time + 1)
-                child = (utility, exposure, metres0 + row_m[k], done, k, fuel_left, mask | low, time + steps, node)
+                rate = score / (done - before)
+                counter += 1
+                child = (-rate, counter, utility, exposure, done, k, fuel_left, mask | low, node)
                 if (rate if by_rate else score) > best_merit:
                     best_merit = rate if by_rate else score
                     yield child
-                counter += 1
-                push(heap, (-rate, counter, child))
+                push(heap, child)
             if not heap or expansions >= max_expansions:
                 return
-            node = pop(heap)[2]
+            node = pop(heap)
 
 
 def plan(problem: Problem, request: PlanRequest, *, stop: Callable[[], bool] | None = None) -> Iterator[Itinerary]:
