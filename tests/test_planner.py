@@ -199,3 +199,13 @@ def test_the_search_finds_exactly_what_the_plain_search_finds(paper_problem: Pro
             expected = plain_search(problem, req)
             assert list(plan(problem, req)) == expected
             assert best_plan(problem, req) == expected[-1]
+
+
+def test_visits_are_shared_and_still_validated() -> None:
+    # the planners take their visits from one memo: equal to a fresh Visit, one object per visit
+    from agentd.planning.itinerary import visit
+
+    a = visit(3, 10, 11)
+    assert a == Visit(target=3, arrive=10, done=11) and visit(3, 10, 11) is a and visit(3, 10, 12) is not a
+    with pytest.raises(ValueError):
+        visit(3, 12, 11)

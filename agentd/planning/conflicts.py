@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Iterable, Mapping, Sequence
 
 from agentd.model.problem import Problem
-from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit, visit
 
 
 def _claims(it: Itinerary) -> dict[int, tuple[int, int, int]]:
@@ -100,7 +100,7 @@ def retime(
         utility += problem.utility.gain(k, last_obs[k], done, window_end)
         exposure += x_row[k]
         metres += m_row[k]
-        visits.append(Visit(target=k, arrive=arrive, done=done))
+        visits.append(visit(k, arrive, done))
         seen.add(k)
         time, at = done, k
         steps_row, m_row, x_row = problem.leg_steps[k], problem.leg_m[k], problem.leg_exposure[k]

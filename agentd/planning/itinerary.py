@@ -20,6 +20,26 @@ class Visit:
             raise ValueError(f"visit of target {self.target} completes ({self.done}) before it arrives ({self.arrive})")
 
 
+_VISITS: dict[tuple[int, int, int], Visit] = {}
+_VISITS_LIMIT = 1 << 16  # distinct visits remembered by ``visit`` before the memo is dropped
+
+
+def visit(target: int, arrive: int, done: int) -> Visit:
+    """``Visit(target=target, arrive=arrive, done=done)``, one object per distinct visit.
+
+    A visit is frozen, so the planners share one: the same visit comes back from every
+    replanning of a vehicle in an epoch and from every epoch's commitment filter until it is
+    flown, and a dictionary lookup costs a fraction of a dataclass's validated ``__init__``.
+    """
+    key = (target, arrive, done)
+    v = _VISITS.get(key)
+    if v is None:
+        if len(_VISITS) >= _VISITS_LIMIT:
+            _VISITS.clear()
+        v = _VISITS[key] = Visit(target=target, arrive=arrive, done=done)
+    return v
+
+
 @dataclass(frozen=True, kw_only=True)
 class Itinerary:
     """A vehicle's ordered visits; ``visits[0]`` is committed when ``committed`` is set."""

@@ -39,7 +39,7 @@ from typing import Callable, Iterator, Sequence
 from agentd.errors import PlanningError
 from agentd.model.mission import Rank
 from agentd.model.problem import Problem, prefix_masks, reach_order
-from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit
+from agentd.planning.itinerary import Itinerary, VehicleSituation, Visit, visit
 
 @dataclass(frozen=True, kw_only=True)
 class PlanRequest:
@@ -132,7 +132,7 @@ class _Search:
         metres = 0.0
         for k, done in chain:  # the legs' metres in flight order, as the search's running sum would add them
             metres += rows[at][0][k]
-            visits.append(Visit(target=k, arrive=done - t_obs, done=done))
+            visits.append(visit(k, done - t_obs, done))
             at = k
         return Itinerary(vehicle=self.vid, visits=tuple(visits), committed=bool(self.prefix),
                          utility=utility, exposure=exposure, flight_m=metres, span=time - self.start_time)
