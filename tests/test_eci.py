@@ -144,3 +144,16 @@ def test_never_visited_target_makes_exploration_time_infinite() -> None:
 def test_efficiency_is_the_ratio_where_defined() -> None:
     e = efficiency(np.array([0.0, 1.0, 2.0]), np.array([0.0, 2.0, 2.0]))
     assert list(e) == [0.5, 1.0]
+
+
+def test_gain_rows_memo_is_bounded_and_its_rows_do_not_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    import agentd.model.eci as eci
+
+    monkeypatch.setattr(eci, "_ROWS_FLOATS", 200)  # three rows of 61
+    table = GapTable(model=CONST, beta=0.8)
+    first = table.gain_row(100, 61)
+    for b in range(101, 110):
+        table.gain_row(b, 61)
+        assert table._row_floats <= 200 and len(table._rows) <= 3
+    again = table.gain_row(100, 61)
+    assert again == first and again is not first  # made again after the memo was dropped: the same floats

@@ -25,7 +25,10 @@ from functools import cached_property
 from agentd.model.mission import Mission, Target
 from agentd.model.rates import LinearRows, RateProfile, constant_cost_gain
 
-_ROWS_LIMIT = 4096  # gain rows a GapTable remembers before its memo is dropped (GapTable.gain_row)
+# floats of gain rows a GapTable remembers before its memo is dropped (GapTable.gain_row): about 2 MB.
+# paper-5.3's 1000-step runs ask some 1060 gaps of 61 steps (65k floats) and keep them all; a daemon
+# whose unobserved targets move the gap every epoch starts over now and then
+_ROWS_FLOATS = 1 << 16
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,6 +85,7 @@ class GapTable:
     beta: float
     _prefix: list[float] = field(default_factory=list)  # _prefix[n] = sum_{j<=n} beta ** ECI(j)
     _rows: dict[tuple[int, int], list[float]] = field(default_factory=dict, repr=False, compare=False)  # gain_row
+    _row_floats: int = field(default=0, repr=False, compare=False)  # floats held by _rows
 
     def _grow(self, n: int) -> None:
         """Extend the sums to ``n`` on a copy, then publish it: the daemon's planner thread and its
@@ -110,8 +114,9 @@ class GapTable:
 
         Remembered per ``(b, length)``: the gaps of a planning call's candidates recur call after
         call (every vehicle, every round, every epoch until a target is seen again), and the micro
-        planner then reads a child's gain as one list item. The memo is dropped when it holds
-        ``_ROWS_LIMIT`` rows (a daemon's unobserved target moves ``b`` on every epoch).
+        planner then reads a child's gain as one list item. The memo is dropped when its rows
+        would hold more than ``_ROWS_FLOATS`` floats (a daemon's unobserved target moves ``b`` on
+        every epoch).
         """
         key = (b, length)
         row = self._rows.get(key)
@@ -121,9 +126,11 @@ class GapTable:
             pb = pre[b] if b >= 0 else 0.0  # prefix() of a negative index (a last observation after the window)
             # b - j - 1 < 0 (an observation at or before the last one): prefix() is 0.0 there
             row = [pre[j] - (pb - (pre[b - j - 1] if j < b else 0.0)) for j in range(length)]
-            if len(self._rows) >= _ROWS_LIMIT:
+            if self._row_floats + length > _ROWS_FLOATS:
                 self._rows.clear()
+                self._row_floats = 0
             self._rows[key] = row
+            self._row_floats += length
         return row
 
 
