@@ -41,7 +41,7 @@ from agentd.errors import PeerProtocolError
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 256 * 1024  # bytes; larger payloads are rejected before unpacking
 
-STATE_PERIOD_S = 0.5  # wall seconds between a vehicle's states (AgentConfig.state_period_s), in a fleet of up to 8
+STATE_PERIOD_S = 0.5  # wall seconds between a vehicle's states (DaemonConfig.state_period_s), in a fleet of up to 8
 # Peer states a second one daemon hears at most: a larger fleet stretches every vehicle's state period to keep
 # its peers' states within it. The vehicles share one radio channel, whose load grows with the square of the
 # fleet (every state goes to every peer, tagged for each): 16 vehicles at 2 Hz made 480 state deliveries a
