@@ -27,7 +27,7 @@ from agentd.model.mission import Mission
 from agentd.geo import _DEG_PER_M, geo_to_enu
 
 LOST_AFTER_PERIODS = 3  # state periods without a state (wire.state_period_s: 0.5 s, longer in a fleet of more than 8)
-TRAIL_POINTS = 20  # positions kept per vehicle for its trail (one per state: 10 s at 2 Hz)
+TRAIL_POINTS = 20  # positions kept per vehicle for its trail (at most one per state: 10 s or more at 2 Hz)
 TRAIL_MIN_STEP_M = 2.0  # a new trail point only after the vehicle moved this far
 MAX_VEHICLES = 255  # MAVLink system ids
 COUNTERS = ("deadline_misses", "assumption_violated", "host_preempted", "rounds_timed_out", "rejected_gcs",
