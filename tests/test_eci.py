@@ -39,25 +39,6 @@ def test_gain_matches_the_definition_for_every_model() -> None:
             assert um.gain(k, last, obs, end) == pytest.approx(expected, rel=1e-9, abs=1e-15)
 
 
-def test_window_sums_give_gain_exactly_where_they_are_offered() -> None:
-    # the micro planner evaluates gain inline from these sums: the float must be the very same
-    lin_pieces = EventModel(starts=(0, 40), p=(1e-4, 1e-3), linear=True, c=2.0)
-    um = UtilityModel((CONST, LINEAR, PIECES, lin_pieces), beta=0.8)
-    for k in range(4):
-        for last, end in [(0, 20), (3, 30), (0, 39), (41, 100), (10, 60)]:
-            um.gain(k, last, last + 1, end)  # grow the tables as far as gain itself would
-            sums = um.window_sums(k, last, end)
-            if k == 2 or (k == 3 and last < 40 <= end - 1):
-                assert sums is None  # constant cost over pieces, or a linear rate change inside the gap: no table
-                continue
-            assert sums is not None, (k, last, end)
-            pre, pre_b = sums
-            for obs in range(last + 1, end + 1):
-                assert pre[end - obs] - (pre_b - pre[obs - last - 1]) == um.gain(k, last, obs, end)
-    fresh = UtilityModel((EventModel(starts=(0,), p=(3.25e-4,), linear=False, c=1.0),), beta=0.8)
-    assert fresh.window_sums(0, 0, 60) is None  # nothing cached yet (a model no other test uses): gain must be asked
-
-
 def test_gain_rows_give_gain_exactly_for_every_observation_time() -> None:
     # the micro planner reads a child's gain as row[end - done]: the float must be the very same
     lin_pieces = EventModel(starts=(0, 40), p=(1e-4, 1e-3), linear=True, c=2.0)
@@ -105,10 +86,10 @@ def test_targets_with_one_model_share_its_tables_and_get_the_same_gains() -> Non
         for last, obs, end in asks:
             shared.gain(twin, last, obs + 3, end + 500)  # the twin grows the shared table first, further
             assert shared.gain(k, last, obs, end) == alone.gain(0, last, obs, end)
-            mine, own = shared.window_sums(k, last, end), alone.window_sums(0, last, end)
-            if mine is not None and own is not None:  # the tables may be grown to different lengths
-                n = min(len(mine[0]), len(own[0]))
-                assert mine[1] == own[1] and mine[0][:n] == own[0][:n]
+            length = min(61, end - last)  # observations after the last one only
+            mine, own = shared.gain_row(k, last, end, length), alone.gain_row(0, last, end, length)
+            if mine is not None and own is not None:  # a piece's row needs its table grown that far
+                assert mine == own
 
 
 def test_gain_rewards_neglected_targets_and_is_zero_outside_the_window() -> None:

@@ -221,27 +221,6 @@ class UtilityModel:
                 return pre[window_end - obs] - (pre[b] - pre[c])
         return pieces.window_sum(obs, obs, window_end) - pieces.window_sum(last, obs, window_end)
 
-    def window_sums(self, k: int, last: int, window_end: int) -> tuple[list[float], float] | None:
-        """The cached sums behind ``gain``'s fast path, for a caller that asks about many ``obs``.
-
-        When not None, ``(pre, pre_b)`` with ``gain(k, last, obs, window_end) ==
-        pre[window_end - obs] - (pre_b - pre[obs - last - 1])`` (the same arithmetic,
-        so the same float) for every ``last < obs <= window_end``: the micro
-        planner evaluates that expression inline instead of calling ``gain`` for
-        each child of a search. None when ``gain`` has no such table for target
-        ``k`` (a piecewise rate spanning a change, or a table not yet grown to
-        ``window_end - last``): call ``gain``.
-        """
-        table = self._tables[k]
-        if table is None:
-            pieces = self._pieces[k]
-            j = None if pieces is None else pieces.profile.same_piece(last, window_end)
-            if j is None:
-                return None
-            table = pieces.tables[j]
-        pre, b = table._prefix, window_end - last
-        return (pre, pre[b]) if 0 <= b < len(pre) else None
-
     def gain_row(self, k: int, last: int, window_end: int, length: int) -> list[float] | None:
         """``row[j] == gain(k, last, window_end - j, window_end)`` for ``j = 0..length-1``, the same float.
 
